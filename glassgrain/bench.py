@@ -1,0 +1,402 @@
+"""Work-precision and speed benchmarks: figures are printed, nothing is asserted.
+
+The workload is the tapped-grain trap model of the notes (section "Granular dynamics
+and the trap model"): ``Granular(k=2, phi_max=1, A0=3, A_exponent=1, tau0=1)`` held at
+Gamma = 1 for 1e6 taps from a prior start, <phi>(t) recorded at 61 log-spaced times from
+1 to 1e6 taps; each trap hops about 95 times. Three sections:
+
+1. kernel throughput (hops per second) of :func:`glassgrain.dynamics.kernel.simulate`
+   beside a plain numba Gillespie loop with scalar draws (the design's "75 ns per hop"
+   alternative), with a check that both give the same <phi>(t) within statistical error;
+2. master-equation work-precision: wall time against the error reached in <phi>(t);
+3. start-up: a cold numba compile in a fresh process, and a cached CLI run.
+
+Run with ``python -m glassgrain.bench [--quick]`` or ``glassgrain bench [--quick]``.
+Benchmarks are not tests (DESIGN.md): targets are reported as met or not, never asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from . import protocol
+from . import rng as rng_mod
+from .dynamics.kernel import simulate
+from .dynamics.master import solve
+from .dynamics.trap import Granular
+from .protocol import Hold
+
+FAMILY = Granular(k=2.0, phi_max=1.0, A0=3.0, A_exponent=1.0, tau0=1.0)
+GAMMA = 1.0
+FULL_HORIZON = 1e6          # taps
+N_TIMES = 61
+REPEATS = 3                 # best of 3: the machine is shared and noisy
+HOPS_TARGET = 2e7           # hops/s at 1e5 subsystems and above (the issue's target)
+HOPS_TARGET_FROM = 100_000
+MASTER_ERROR = 1e-6         # error in <phi>(t) the master engine must reach ...
+MASTER_TIME_TARGET = 1.0    # ... in under this many seconds
+COLD_TARGET = 10.0          # s, fresh process with an empty numba cache
+CACHED_TARGET = 2.0         # s, CLI run with a warm cache
+MASTER_ACCURACIES = (1e-4, 1e-5, 1e-6, 1e-7)
+MASTER_REFERENCE = 1e-9
+# Max |z| over the output times that two estimates of the same <phi>(t) stay below with
+# probability 1 - 1e-3 (two-sided normal, Bonferroni over the 61 times; conservative,
+# because neighbouring times are strongly correlated).
+Z_AGREE = 4.31
+SEED = 20240611
+
+
+def _workload(horizon):
+    """Schedule and output times of the benchmark hold, ``horizon`` taps long."""
+    schedule = protocol.compile([Hold(GAMMA, duration=float(horizon))])
+    times = np.geomspace(1.0, float(horizon), N_TIMES)
+    return schedule, times
+
+
+def _timed(fn):
+    """(wall time, result) of one call of ``fn()``."""
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
+
+
+def _best(fn, repeats):
+    """(best wall time, result of the last call) over ``repeats`` calls of ``fn()``."""
+    best = math.inf
+    for _ in range(repeats):
+        dt, out = _timed(fn)
+        best = min(best, dt)
+    return best, out
+
+
+def _table(headers, rows, left=()):
+    """Print preformatted string cells in aligned columns: right-aligned, except the
+    columns whose indices are in ``left``."""
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
+
+    def line(cells):
+        return "  ".join(c.ljust(w) if i in left else c.rjust(w)
+                         for i, (c, w) in enumerate(zip(cells, widths))).rstrip()
+
+    print(line(headers))
+    print(line(["-" * w for w in widths]))
+    for r in rows:
+        print(line(r))
+
+
+def _met(ok):
+    return "met" if ok else "NOT met"
+
+
+# -- 1. kernel throughput ---------------------------------------------------------------
+
+@numba.njit(cache=True)
+def _reference_seed(seed):
+    # numba keeps its own generator per thread, reachable only from compiled code:
+    # seeding it here makes the reference run reproducible.
+    np.random.seed(seed)
+
+
+@numba.njit(cache=True)
+def _reference_hold(n, lr0, beta, k, phi_max, t_end, out_t, acc_x, acc_x2):
+    """Plain per-subsystem Gillespie loop for a granular hold, scalar draws in numba.
+
+    Each of ``n`` subsystems starts from the prior P0(phi) = (k+1) phi^k / phi_max^(k+1)
+    and waits an exponential time of rate 1/tau = exp(lr0 - beta / phi) (trap ME of the
+    notes, b = 1/phi) before falling into a fresh prior state, until ``t_end``. Sums of phi
+    and phi^2 over subsystems are recorded at ``out_t`` into ``acc_x`` and ``acc_x2``
+    (the square only for the agreement check; it costs one add per output, not per hop).
+
+    Returns
+    -------
+    int
+        Hops made before ``t_end``.
+    """
+    J = out_t.shape[0]
+    inv = 1.0 / (k + 1.0)
+    hops = 0
+    for _ in range(n):
+        x = phi_max * (1.0 - np.random.random()) ** inv
+        t = 0.0
+        j = 0
+        while True:
+            r = math.exp(lr0 - beta / x)
+            e = np.random.exponential()
+            # Hazard against the time left: r underflows to 0 for deep traps, and a
+            # waiting time e / r would then be inf.
+            if e >= r * (t_end - t):
+                break
+            t_hop = t + e / r
+            while j < J and out_t[j] < t_hop:
+                acc_x[j] += x
+                acc_x2[j] += x * x
+                j += 1
+            x = phi_max * (1.0 - np.random.random()) ** inv
+            hops += 1
+            t = t_hop
+        while j < J and out_t[j] <= t_end:
+            acc_x[j] += x
+            acc_x2[j] += x * x
+            j += 1
+    return hops
+
+
+def _run_kernel(schedule, times, n):
+    """(hops, <phi>(t)) of one kernel.simulate run of ``n`` subsystems, fixed seed."""
+    root = rng_mod.root_sequence(SEED)
+    sol = simulate(FAMILY, schedule, times, subsystems=n, replicas=1,
+                   rng_for_replica=lambda i: rng_mod.child_generator(root, i))
+    return int(round(sol.hops[0, -1] * n)), sol.mean_state[0]
+
+
+def _run_reference(schedule, times, n):
+    """(hops, <phi>(t), var phi(t)) of one reference-loop run, fixed seed."""
+    lr0, beta = FAMILY.rate_coefficients(GAMMA)
+    seed = int(np.random.SeedSequence(SEED + 1).generate_state(1)[0])
+    _reference_seed(seed)
+    acc_x = np.zeros(times.size)
+    acc_x2 = np.zeros(times.size)
+    hops = _reference_hold(n, lr0, beta, FAMILY.k, FAMILY.phi_max,
+                           float(schedule.duration.sum()), times, acc_x, acc_x2)
+    mean = acc_x / n
+    return hops, mean, acc_x2 / n - mean ** 2
+
+
+def bench_kernel(sizes, horizon, repeats):
+    """Section 1: hops per second of the kernel and of the reference loop.
+
+    Kernel and reference are timed alternately, same seed every repetition (identical
+    work), so that the best of ``repeats`` removes only the machine's noise.
+    """
+    schedule, times = _workload(horizon)
+    print(f"\n[1] kernel throughput: hold Gamma = {GAMMA:g} for {horizon:.0e} taps, prior "
+          f"start, {N_TIMES} log-spaced output times, means only;\n"
+          f"    kernel = kernel.simulate (batched NumPy draws), reference = plain numba "
+          f"loop with scalar draws;\n    best of {repeats}, warm (compiled before timing)")
+    _run_kernel(schedule, times[:2], 10)
+    _run_reference(schedule, times, 10)
+    rows, rates = [], {}
+    for n in sizes:
+        t_k = t_r = math.inf
+        for _ in range(repeats):
+            dt, (hops_k, mean_k) = _timed(lambda: _run_kernel(schedule, times, n))
+            t_k = min(t_k, dt)
+            dt, (hops_r, mean_r, var_r) = _timed(lambda: _run_reference(schedule, times, n))
+            t_r = min(t_r, dt)
+        z = (mean_k - mean_r) / np.sqrt(2.0 * var_r / n)
+        rate_k, rate_r = hops_k / t_k, hops_r / t_r
+        rates[n] = rate_k
+        rows.append([f"{n:.0e}", f"{hops_k:.3e}", f"{hops_k / n:.1f}", f"{t_k:.3f}",
+                     f"{rate_k:.3e}", f"{1e9 / rate_k:.1f}", f"{t_r:.3f}", f"{rate_r:.3e}",
+                     f"{1e9 / rate_r:.1f}", f"{rate_k / rate_r:.2f}",
+                     f"{np.max(np.abs(z)):.2f}"])
+    _table(["subsystems", "hops", "hops/trap", "kernel s", "kernel hops/s", "ns/hop",
+            "ref s", "ref hops/s", "ref ns/hop", "kernel/ref", "max|z|"], rows)
+    big = {n: r for n, r in rates.items() if n >= HOPS_TARGET_FROM}
+    worst = min(big.values())
+    print(f"    target >= {HOPS_TARGET:.0e} hops/s at >= {HOPS_TARGET_FROM:.0e} "
+          f"subsystems: {_met(worst >= HOPS_TARGET)} (lowest {worst:.3e})"
+          + ("" if horizon >= FULL_HORIZON else
+             f"; indicative only: the target is for the {FULL_HORIZON:.0e}-tap workload, "
+             f"and a shorter hold has fewer hops per trap to spread the per-trap cost"))
+    zmax = max(float(r[-1]) for r in rows)
+    print(f"    sanity: kernel and reference <phi>(t) agree within statistical error "
+          f"(max|z| over {N_TIMES} times < {Z_AGREE} for p = 1e-3, Bonferroni): "
+          f"{'yes' if zmax < Z_AGREE else 'NO'} (max|z| = {zmax:.2f}; z uses the "
+          f"reference's variance for both)")
+
+
+# -- 2. master equation ----------------------------------------------------------------
+
+def _grid_text(grid):
+    return ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
+                     for k, v in grid.items())
+
+
+def bench_master(horizon, accuracies, repeats):
+    """Section 2: master.solve wall time against the error reached in <phi>(t).
+
+    The error is the largest absolute difference over the output times from a solve at
+    accuracy ``MASTER_REFERENCE`` (100 times finer than the finest requested), which
+    also absorbs any compilation before the timed solves.
+    """
+    schedule, times = _workload(horizon)
+    print(f"\n[2] master equation: same workload ({horizon:.0e} taps, {N_TIMES} times); "
+          f"error = max |<phi> - <phi>_ref| over the times; best of {repeats}")
+    try:
+        t_ref, ref_sol = _timed(
+            lambda: solve(FAMILY, schedule, times, accuracy=MASTER_REFERENCE))
+    except Exception as e:  # an engine still being written must not stop the other figures
+        print(f"    reference solve at accuracy {MASTER_REFERENCE:.0e} failed "
+              f"({type(e).__name__}: {e}); section skipped")
+        return
+    ref_acc = MASTER_REFERENCE
+    ref = ref_sol.mean_state
+    print(f"    reference: accuracy {ref_acc:.0e}, {t_ref:.3f} s (first call, includes any "
+          f"compilation), grid: {_grid_text(ref_sol.grid)}")
+    rows, hits = [], []
+    for acc in accuracies:
+        try:
+            dt, sol = _best(lambda: solve(FAMILY, schedule, times, accuracy=acc), repeats)
+        except Exception as e:
+            rows.append([f"{acc:.0e}", "failed", "", f"{type(e).__name__}: {e}"])
+            continue
+        err = float(np.max(np.abs(sol.mean_state - ref)))
+        if err < MASTER_ERROR:
+            hits.append(dt)
+        rows.append([f"{acc:.0e}", f"{err:.2e}", f"{dt:.4f}", _grid_text(sol.grid)])
+    _table(["accuracy", "max abs err", "wall s", "grid"], rows, left=(3,))
+    if hits:
+        print(f"    target: error < {MASTER_ERROR:.0e} in < {MASTER_TIME_TARGET:g} s: "
+              f"{_met(min(hits) < MASTER_TIME_TARGET)} (fastest {min(hits):.4f} s)")
+    else:
+        print(f"    target: error < {MASTER_ERROR:.0e} in < {MASTER_TIME_TARGET:g} s: NOT met "
+              f"(no requested accuracy reached the error)")
+
+
+# -- 3. start-up -----------------------------------------------------------------------
+
+# Run in a fresh interpreter: import time, then compile + a tiny simulate.
+_COLD_SCRIPT = textwrap.dedent("""
+    import time
+    t0 = time.perf_counter()
+    import numpy as np
+    import glassgrain
+    from glassgrain.protocol import compile
+    t1 = time.perf_counter()
+    schedule = compile([glassgrain.Hold(0.8, duration=10.0)])
+    glassgrain.simulate(glassgrain.Glass(Tg=1.0), schedule, np.geomspace(0.1, 10.0, 5),
+                        subsystems=100, replicas=1,
+                        rng_for_replica=lambda i: np.random.default_rng(i))
+    t2 = time.perf_counter()
+    print(t1 - t0, t2 - t1)
+""")
+
+_TINY_SCENE = textwrap.dedent("""
+    [scene]
+    name = "bench_tiny"
+
+    [model]
+    kind = "trap"
+    family = "glass"
+
+    [[protocol]]
+    kind = "hold"
+    T = 0.8
+    duration = 10.0
+
+    [run]
+    engine = "stochastic"
+    subsystems = 1000
+    seed = 1
+    times = { log = [0.1, 10.0, 5] }
+    observables = ["energy"]
+""")
+
+
+def _child_env(cache_dir):
+    """Environment for a child interpreter: this checkout first on the path, and its own
+    numba cache (so the parent's cache neither helps nor is touched)."""
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in [env.get("PYTHONPATH")] if p])
+    env["NUMBA_CACHE_DIR"] = cache_dir
+    return env
+
+
+def _failure(what, proc):
+    tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+    return f"    {what} failed (exit status {proc.returncode}):\n" + \
+        "\n".join(f"      {line}" for line in tail)
+
+
+def bench_startup(repeats):
+    """Section 3: cold compile in a fresh process, then a cached CLI start.
+
+    Each cold repetition gets a new empty numba cache; the last one's cache is then warm
+    for the CLI runs. Wall times are of the whole child process (interpreter included).
+    """
+    print(f"\n[3] start-up: fresh processes; cold = empty NUMBA_CACHE_DIR, cached = the "
+          f"cache the cold run left; best of {repeats}")
+    rows, failures = [], []
+    with tempfile.TemporaryDirectory(prefix="glassgrain-bench-") as tmp:
+        cold = imp = comp = math.inf
+        for r in range(repeats):
+            cache = os.path.join(tmp, f"cache{r}")
+            os.mkdir(cache)
+            wall, proc = _timed(lambda: subprocess.run(
+                [sys.executable, "-c", _COLD_SCRIPT], env=_child_env(cache),
+                capture_output=True, text=True))
+            if proc.returncode != 0:
+                failures.append(_failure("cold compile", proc))
+                break
+            a, b = (float(v) for v in proc.stdout.split()[-2:])
+            cold, imp, comp = min(cold, wall), min(imp, a), min(comp, b)
+        if cold < math.inf:
+            rows.append(["cold: import glassgrain", f"{imp:.2f}", ""])
+            rows.append(["cold: compile kernel + tiny simulate", f"{comp:.2f}", ""])
+            rows.append(["cold: process wall", f"{cold:.2f}",
+                         f"target < {COLD_TARGET:g} s: {_met(cold < COLD_TARGET)}"])
+            scene = os.path.join(tmp, "tiny.toml")
+            Path(scene).write_text(_TINY_SCENE)
+            cmd = [sys.executable, "-m", "glassgrain.cli", "run", scene,
+                   "-o", os.path.join(tmp, "tiny.nc"), "--overwrite"]
+            warm = math.inf
+            for _ in range(repeats):
+                wall, proc = _timed(lambda: subprocess.run(
+                    cmd, env=_child_env(cache), capture_output=True, text=True, cwd=tmp))
+                if proc.returncode != 0:
+                    failures.append(_failure("cached CLI run", proc))
+                    break
+                warm = min(warm, wall)
+            if warm < math.inf:
+                rows.append(["cached: glassgrain run <tiny scene> (CLI)", f"{warm:.2f}",
+                             f"target < {CACHED_TARGET:g} s: {_met(warm < CACHED_TARGET)}"])
+        else:
+            failures.append("    cached CLI run skipped: no warm cache without a cold run")
+    if rows:
+        _table(["", "wall s", ""], rows, left=(0, 2))
+    for f in failures:
+        print(f)
+
+
+def main(quick=False):
+    """Print the benchmark tables.
+
+    Parameters
+    ----------
+    quick : bool
+        Small sizes and a 1e4-tap horizon for the kernel, a coarser master reference
+        and one cold compile, so the whole run takes well under a minute.
+    """
+    print(f"glassgrain benchmarks ({'quick' if quick else 'full'} mode)")
+    print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, Python "
+          f"{platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}")
+    print(f"workload: {FAMILY}")
+    if quick:
+        bench_kernel([1_000, 10_000, 100_000], 1e4, REPEATS)
+        bench_master(FULL_HORIZON, MASTER_ACCURACIES, REPEATS)
+        bench_startup(1)
+    else:
+        bench_kernel([1_000, 10_000, 100_000, 1_000_000], FULL_HORIZON, REPEATS)
+        bench_master(FULL_HORIZON, MASTER_ACCURACIES, REPEATS)
+        bench_startup(REPEATS)
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(prog="python -m glassgrain.bench",
+                                     description="Print kernel and master-engine figures.")
+    parser.add_argument("--quick", action="store_true", help="small sizes, under a minute")
+    main(quick=parser.parse_args().quick)

@@ -1,0 +1,137 @@
+"""Command line: ``glassgrain run|check|bench``.
+
+User errors (a bad scene, an unreachable trigger, an existing output file) print one
+paragraph naming the file and the field and exit with status 2; no traceback, and no
+output file is left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from .output import OutputExistsError, write_netcdf
+from .scene import SceneError, load_scene, parse_value
+
+USER_ERROR = 2
+
+
+class _Progress:
+    """A one-line progress bar on a terminal; silent otherwise."""
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.live = stream.isatty()
+        self.last = 0.0
+
+    def __call__(self, fraction, message):
+        now = time.monotonic()
+        if not self.live or now - self.last < 0.2:
+            return
+        self.last = now
+        width = 30
+        filled = int(width * min(max(fraction, 0.0), 1.0))
+        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] "
+                          f"{100 * fraction:5.1f}%  {message:<40.40}")
+        self.stream.flush()
+
+    def close(self):
+        if self.live:
+            self.stream.write("\r" + " " * 80 + "\r")
+            self.stream.flush()
+
+
+def _overrides(pairs, parser):
+    out = {}
+    for pair in pairs or ():
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            parser.error(f"--set expects dotted.key=value, got {pair!r}")
+        out[key.strip()] = parse_value(value.strip())
+    return out
+
+
+def _cmd_check(args, parser):
+    scene = load_scene(args.scene, _overrides(args.set, parser))
+    from .engine import choose_engine
+    engine, reason = choose_engine(scene)
+    print(f"{args.scene}: ok ({scene.family.name} family, {len(scene.protocol)} protocol "
+          f"step(s), engine {engine}: {reason})")
+    return 0
+
+
+def _cmd_run(args, parser):
+    from .engine import choose_engine, run
+    scene = load_scene(args.scene, _overrides(args.set, parser))
+    run_over = {"engine": args.engine, "replicas": args.replicas,
+                "subsystems": args.subsystems, "seed": args.seed}
+    scene = scene.with_overrides({f"run.{k}": v for k, v in run_over.items()
+                                  if v is not None})
+    path = args.output or scene.output_path
+    if os.path.exists(path) and not args.overwrite:
+        raise OutputExistsError(f"{path} exists; pass --overwrite to replace it")
+    engine, reason = choose_engine(scene)
+    print(f"glassgrain: {scene.name}: engine {engine} ({reason})", file=sys.stderr)
+    bar = _Progress(sys.stderr)
+    start = time.perf_counter()
+    try:
+        ds = run(scene, progress=bar)
+    finally:
+        bar.close()
+    write_netcdf(ds, path, overwrite=args.overwrite)
+    print(f"glassgrain: wrote {path} ({time.perf_counter() - start:.2f} s)",
+          file=sys.stderr)
+    return 0
+
+
+def _cmd_bench(args, parser):
+    from . import bench
+    bench.main(quick=args.quick)
+    return 0
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog="glassgrain", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="run a scene and write a netCDF file")
+    r.add_argument("scene")
+    r.add_argument("-o", "--output", help="output file (default: the scene's output.path)")
+    r.add_argument("--engine", choices=("stochastic", "master", "auto"))
+    r.add_argument("--replicas", type=int)
+    r.add_argument("--subsystems", type=int)
+    r.add_argument("--seed", type=int)
+    r.add_argument("--set", action="append", metavar="dotted.key=value",
+                   help="override a scene value, e.g. --set model.Tg=0.8 "
+                        "--set 'protocol[1].T=1.5'")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    r.set_defaults(func=_cmd_run)
+
+    c = sub.add_parser("check", help="validate a scene without running it")
+    c.add_argument("scene")
+    c.add_argument("--set", action="append", metavar="dotted.key=value")
+    c.set_defaults(func=_cmd_check)
+
+    b = sub.add_parser("bench", help="print kernel and master-engine speed figures")
+    b.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")
+    b.set_defaults(func=_cmd_bench)
+    return p
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args, parser)
+    except (SceneError, OutputExistsError) as e:
+        print(f"glassgrain: error: {e}", file=sys.stderr)
+        return USER_ERROR
+    except KeyboardInterrupt:
+        print("glassgrain: interrupted; no output written", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Dynamics: trap-model families, the event kernel and the master-equation engine."""

@@ -1,0 +1,391 @@
+"""Event-driven (Gillespie-style) kernel for independent trap subsystems, and its driver.
+
+The trap model of the notes (section "Granular dynamics and the trap model") is a set of
+independent subsystems; between hops they do not interact, so each is advanced on its
+own timeline, one after the other (no global event queue: exact, O(hops)). Each hop
+consumes one unit exponential R, which is spent against the integrated hazard
+sum_k r_k dt_k across constant-drive segments, so piecewise-constant drive is exact.
+Rates are formed from log-rates, r = exp(lr0_k - beta_k b): a trap too deep to empty
+underflows to r = 0 and simply never hops; no inf or nan reaches a sum.
+
+Random numbers are drawn in NumPy batches by the driver; the kernel consumes them in a
+fixed order and returns ``ExitReason.NEED_RANDOM`` when a batch is spent, with a cursor
+to resume the subsystem it was advancing. Between chunks the driver refills, reports
+progress and lets Ctrl-C through. Triggered holds ("until the energy reaches 2.4") are
+advanced in lockstep intervals with the system mean checked at each interval's end.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from ..protocol import TriggerError
+
+
+class ExitReason(enum.IntEnum):
+    DONE = 0
+    NEED_RANDOM = 1
+
+
+@numba.njit(cache=True)
+def _record(j, xi, hi, acc_x, acc_hops, edges, hist):
+    acc_x[j] += xi
+    acc_hops[j] += hi
+    nb = edges.shape[0] - 1
+    if nb > 0:
+        m = np.searchsorted(edges, xi, side="right") - 1
+        if xi == edges[nb]:
+            m = nb - 1
+        if 0 <= m < nb:
+            hist[j, m] += 1
+
+
+@numba.njit(cache=True)
+def _survivors(w, dt, lags, corr, inclusive):
+    # A subsystem whose first hop after t_w is at t_w + dt survives every lag < dt
+    # (<= dt when dt is only the censoring horizon): mark lags [0, n) in a difference row.
+    if inclusive:
+        n = np.searchsorted(lags, dt, side="right")
+    else:
+        n = np.searchsorted(lags, dt, side="left")
+    corr[w, 0] += 1
+    corr[w, n] -= 1
+
+
+@numba.njit(cache=True)
+def advance(seg_t, seg_lr0, seg_beta, out_t, j_first, final,
+            x, b, R, hops, tw_ptr,
+            expo, prior_x, prior_b, pos, cursor, cursor_t,
+            acc_x, acc_hops, edges, hist, tw, lags, corr):
+    """Advance every subsystem from seg_t[0] to seg_t[-1] through K constant-drive segments.
+
+    Parameters
+    ----------
+    seg_t : (K+1,) float64
+        Segment boundaries (absolute times). Segment k has log-rate lr0[k] - beta[k] * b.
+    out_t, j_first, final
+        Output times; the block records outputs j >= j_first with out_t[j] < seg_t[-1]
+        (and == seg_t[-1] when ``final``, which also censors the correlation counts).
+    x, b, R, hops, tw_ptr : (N,) arrays, updated in place
+        State, barrier, residual unit-exponential hazard of the current trap, cumulative
+        hops, and (correlation only) the index of the first t_w not yet resolved.
+    expo, prior_x, prior_b : (M,) float64
+        Batched draws: a unit exponential and a prior state (with its barrier) per hop,
+        consumed in order from pos[0].
+    cursor, cursor_t
+        Resume point (subsystem, segment, output index; time) when the batch ran out;
+        cursor[0] = -1 means a fresh block.
+    acc_x, acc_hops : (J,) sums over subsystems of x and hops at output times.
+    edges, hist : histogram edges in x (size 0 when not requested) and (J, nb) counts.
+    tw, lags, corr : correlation waiting times, lags and (W, L+1) difference counts.
+
+    Returns
+    -------
+    int
+        ``ExitReason.DONE`` or ``ExitReason.NEED_RANDOM``.
+    """
+    N = x.shape[0]
+    K = seg_lr0.shape[0]
+    J = out_t.shape[0]
+    W = tw.shape[0]
+    t_stop = seg_t[K]
+    p = pos[0]
+    nbuf = expo.shape[0]
+    i_start = cursor[0] if cursor[0] >= 0 else 0
+    for i in range(i_start, N):
+        if i == cursor[0]:
+            k = cursor[1]
+            j = cursor[2]
+            t = cursor_t[0]
+        else:
+            k = 0
+            j = j_first
+            t = seg_t[0]
+        xi = x[i]
+        bi = b[i]
+        Ri = R[i]
+        hi = hops[i]
+        w = tw_ptr[i] if W > 0 else 0
+        while k < K:
+            r = math.exp(seg_lr0[k] - seg_beta[k] * bi)
+            haz = r * (seg_t[k + 1] - t)
+            if Ri >= haz:
+                Ri -= haz
+                t = seg_t[k + 1]
+                k += 1
+                continue
+            # Ri < haz implies r > 0 and Ri / r < seg_t[k+1] - t: finite.
+            t_hop = t + Ri / r
+            while j < J and out_t[j] < t_hop:
+                _record(j, xi, hi, acc_x, acc_hops, edges, hist)
+                j += 1
+            if p >= nbuf:
+                x[i] = xi
+                b[i] = bi
+                R[i] = 0.0      # the hazard is spent: the hop is due at t_hop on resume
+                hops[i] = hi
+                if W > 0:
+                    tw_ptr[i] = w
+                cursor[0] = i
+                cursor[1] = k
+                cursor[2] = j
+                cursor_t[0] = t_hop
+                pos[0] = p
+                return 1
+            while w < W and tw[w] < t_hop:
+                _survivors(w, t_hop - tw[w], lags, corr, False)
+                w += 1
+            xi = prior_x[p]
+            bi = prior_b[p]
+            Ri = expo[p]
+            p += 1
+            hi += 1
+            t = t_hop
+        while j < J and (out_t[j] < t_stop or (final and out_t[j] == t_stop)):
+            _record(j, xi, hi, acc_x, acc_hops, edges, hist)
+            j += 1
+        if final:
+            while w < W and tw[w] <= t_stop:
+                _survivors(w, t_stop - tw[w], lags, corr, True)
+                w += 1
+        x[i] = xi
+        b[i] = bi
+        R[i] = Ri
+        hops[i] = hi
+        if W > 0:
+            tw_ptr[i] = w
+    cursor[0] = -1
+    pos[0] = p
+    return 0
+
+
+@dataclass(frozen=True)
+class StochasticSolution:
+    """Results of :func:`simulate`, one row per replica (R replicas, J output times).
+
+    mean_state (R, J), hops (R, J) per subsystem, histogram (R, J, nb) fractions or None,
+    correlation (R, W, L) or None, step_start (R, n_steps), end_time (R,), drive (R, J),
+    step (R, J), switch_bracket (R, n_steps) width of the interval in which each triggered
+    switch was located (nan for untriggered steps). Entries past a replica's end are nan
+    (step -1).
+    """
+
+    mean_state: np.ndarray
+    hops: np.ndarray
+    histogram: np.ndarray | None
+    correlation: np.ndarray | None
+    step_start: np.ndarray
+    end_time: np.ndarray
+    drive: np.ndarray
+    step: np.ndarray
+    switch_bracket: np.ndarray
+
+
+class _Replica:
+    """State of one system of N subsystems and its random-number batches."""
+
+    def __init__(self, family, n, rng, initial_drive, batch, out_t, edges, tw, lags):
+        self.family = family
+        self.rng = rng
+        self.batch = batch
+        if initial_drive is None:
+            x, b = family.sample_prior(rng, n)
+        else:
+            x, b = family.sample_equilibrium(rng, n, initial_drive)
+        self.x, self.b = x, b
+        self.R = rng.standard_exponential(n)
+        self.hops = np.zeros(n, dtype=np.int64)
+        self.tw_ptr = np.zeros(n if tw.size else 0, dtype=np.int64)
+        self.pos = np.zeros(1, dtype=np.int64)
+        self.cursor = np.array([-1, 0, 0], dtype=np.int64)
+        self.cursor_t = np.zeros(1)
+        self.out_t = out_t
+        self.edges, self.tw, self.lags = edges, tw, lags
+        self.acc_x = np.zeros(out_t.size)
+        self.acc_hops = np.zeros(out_t.size, dtype=np.int64)
+        self.hist = np.zeros((out_t.size, max(edges.size - 1, 0)), dtype=np.int64)
+        self.corr = np.zeros((tw.size, lags.size + 1), dtype=np.int64)
+        self._refill()
+
+    def _refill(self):
+        self.expo = self.rng.standard_exponential(self.batch)
+        self.prior_x, self.prior_b = self.family.sample_prior(self.rng, self.batch)
+        self.pos[0] = 0
+
+    def advance(self, seg_t, lr0, beta, final, on_chunk):
+        """Run the kernel over one block, refilling the batches as they are spent;
+        ``on_chunk(time)`` gets the block time reached, in proportion of subsystems done."""
+        j_first = int(np.searchsorted(self.out_t, seg_t[0], side="left"))
+        while True:
+            reason = advance(seg_t, lr0, beta, self.out_t, j_first, final,
+                             self.x, self.b, self.R, self.hops, self.tw_ptr,
+                             self.expo, self.prior_x, self.prior_b, self.pos,
+                             self.cursor, self.cursor_t, self.acc_x, self.acc_hops,
+                             self.edges, self.hist, self.tw, self.lags, self.corr)
+            if reason == ExitReason.DONE:
+                return
+            self._refill()
+            done = self.cursor[0] / self.x.size
+            on_chunk(seg_t[0] + done * (seg_t[-1] - seg_t[0]))
+
+
+def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
+             initial_drive=None, hist_edges=None, corr_tw=None, corr_lags=None,
+             trigger_rtol=1e-3, batch=1 << 16, progress=None):
+    """Run the stochastic engine: ``replicas`` systems of ``subsystems`` traps each.
+
+    Parameters
+    ----------
+    family : trap.TrapFamily
+    schedule : protocol.Schedule
+    times : (J,) sorted output times from the protocol start
+    rng_for_replica : callable i -> numpy.random.Generator
+        Replica i's generator (rng.py spawns it from the root SeedSequence), so any
+        replica can be rebuilt alone.
+    initial_drive : None for fresh prior draws, else equilibrium at this drive.
+    trigger_rtol : float
+        A triggered hold is checked at times spaced by at most ``trigger_rtol`` times the
+        elapsed hold time near the target; the switch happens at the first check time at
+        which the system mean has reached the target, and the bracket is returned.
+    progress : callable(replica, time) or None, called between chunks.
+
+    Returns
+    -------
+    StochasticSolution
+    """
+    out_t = np.ascontiguousarray(times, dtype=float)
+    edges = np.empty(0) if hist_edges is None else np.ascontiguousarray(hist_edges, float)
+    tw = np.empty(0) if corr_tw is None else np.ascontiguousarray(corr_tw, float)
+    lags = np.empty(0) if corr_lags is None else np.ascontiguousarray(corr_lags, float)
+    coef = np.array([family.rate_coefficients(d) for d in schedule.drive], dtype=float)
+    lr0_all, beta_all = coef[:, 0].copy(), coef[:, 1].copy()
+    observables = family.mean_observables()
+    J, S, K = out_t.size, schedule.n_steps, schedule.n_segments
+
+    res = {name: [] for name in ("mean", "hops", "hist", "corr", "start", "end",
+                                 "bracket", "bounds")}
+    for rep in range(replicas):
+        sys_ = _Replica(family, subsystems, rng_for_replica(rep), initial_drive, batch,
+                        out_t, edges, tw, lags)
+        def report(time, rep=rep):
+            if progress is not None:
+                progress(rep, time)
+        bounds = np.empty(K + 1)
+        bracket = np.full(S, np.nan)
+        t = 0.0
+        k = 0
+        while k < K:
+            bounds[k] = t
+            if schedule.trigger_observable[k] is None:
+                # A run of fixed-duration segments is one block: one pass per subsystem.
+                k2 = k
+                while k2 < K and schedule.trigger_observable[k2] is None:
+                    k2 += 1
+                seg_t = t + np.concatenate([[0.0], np.cumsum(schedule.duration[k:k2])])
+                bounds[k:k2 + 1] = seg_t
+                sys_.advance(seg_t, lr0_all[k:k2], beta_all[k:k2], k2 == K, report)
+                t = float(seg_t[-1])
+                k = k2
+            else:
+                t, width = _triggered_hold(sys_, family, schedule, k, t, lr0_all[k],
+                                           beta_all[k], observables, trigger_rtol,
+                                           k == K - 1, report)
+                bracket[schedule.step[k]] = width
+                k += 1
+            report(t)
+        bounds[K] = t
+        res["mean"].append(sys_.acc_x / subsystems)
+        res["hops"].append(sys_.acc_hops / subsystems)
+        res["hist"].append(sys_.hist / subsystems)
+        res["corr"].append(np.cumsum(sys_.corr, axis=1)[:, :-1] / subsystems)
+        res["start"].append(bounds[np.searchsorted(schedule.step, np.arange(S))])
+        res["end"].append(t)
+        res["bracket"].append(bracket)
+        res["bounds"].append(bounds)
+
+    end = np.array(res["end"])
+    past = out_t[None, :] > end[:, None]
+    mean = np.where(past, np.nan, np.array(res["mean"]))
+    hops = np.where(past, np.nan, np.array(res["hops"]))
+    seg_at = np.array([np.clip(np.searchsorted(bd, out_t, side="right") - 1, 0, K - 1)
+                       for bd in res["bounds"]])
+    drive = np.where(past, np.nan, schedule.drive[seg_at])
+    step = np.where(past, -1, schedule.step[seg_at])
+    histogram = correlation = None
+    if edges.size:
+        histogram = np.where(past[:, :, None], np.nan, np.array(res["hist"]))
+    if tw.size:
+        beyond = tw[None, :, None] + lags[None, None, :] > end[:, None, None]
+        correlation = np.where(beyond, np.nan, np.array(res["corr"]))
+    return StochasticSolution(mean, hops, histogram, correlation, np.array(res["start"]),
+                              end, drive, step, np.array(res["bracket"]))
+
+
+def _triggered_hold(sys_, family, schedule, k, t0, lr0, beta, observables, rtol, last,
+                    report):
+    """Advance one replica through a triggered hold; return (switch time, bracket width).
+
+    The hold is cut into lockstep intervals [t_a, t_b]; at each t_b the system mean of the
+    trigger observable is compared with the target. Interval lengths: at most double the
+    previous one, at most half the time a linear extrapolation of the mean needs to reach
+    the target, at least ``rtol`` times the elapsed hold time (the location tolerance),
+    and exactly that once the mean is within five standard errors of the target, where a
+    fluctuation may fire the trigger at any check.
+    """
+    obs = observables[schedule.trigger_observable[k]]
+    target = obs.to_state_mean(schedule.trigger_target[k])
+    max_duration = schedule.trigger_max_duration[k]
+    m = float(np.mean(sys_.x))
+    rising = target > m
+    drive = schedule.drive[k]
+    eq = family.equilibrium_mean_state(drive)
+    if eq is not None and (target > eq if rising else target < eq) and \
+            (m <= eq if rising else m >= eq):
+        raise TriggerError(
+            f"protocol[{schedule.step[k]}].until: {obs.name} never reaches {schedule.trigger_target[k]:g} at "
+            f"{family.drive} = {drive:g}: it relaxes towards "
+            f"{obs.from_state_mean(eq):g} from {obs.from_state_mean(m):g}")
+    reached = (lambda v: v >= target) if rising else (lambda v: v <= target)
+    noise = float(np.std(sys_.x)) / math.sqrt(sys_.x.size)
+    if reached(m):
+        return t0, 0.0
+    min_h = rtol * family.tau0
+    h = min_h
+    t = t0
+    lr0_a = np.array([lr0])
+    beta_a = np.array([beta])
+    while True:
+        elapsed = t - t0
+        if elapsed >= max_duration:
+            raise TriggerError(
+                f"protocol[{schedule.step[k]}].until: {obs.name} did not reach {schedule.trigger_target[k]:g} within "
+                f"max_duration = {max_duration:g} at {family.drive} = {drive:g} "
+                f"(last value {obs.from_state_mean(m):g})")
+        t_b = min(t + h, t0 + max_duration)
+        sys_.advance(np.array([t, t_b]), lr0_a, beta_a, False, report)
+        m_new = float(np.mean(sys_.x))
+        width = t_b - t
+        if reached(m_new):
+            if last:
+                # the final segment of the protocol still has to record outputs at t_b
+                sys_.advance(np.array([t_b, t_b]), lr0_a, beta_a, True, report)
+            return t_b, width
+        slope = abs(m_new - m) / width
+        floor = max(min_h, rtol * (t_b - t0))
+        distance = abs(target - m_new)
+        if distance < 5.0 * noise:
+            # Within a few standard errors of the target a fluctuation may fire the
+            # trigger at any check: check at the stated tolerance.
+            h = floor
+        else:
+            grow = 2.0 * width
+            if slope > 0.0:
+                grow = min(grow, 0.5 * distance / slope)
+            h = max(floor, grow)
+        t, m = t_b, m_new
+

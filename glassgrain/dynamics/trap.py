@@ -1,0 +1,280 @@
+"""Trap-model families: hop rates and the a-priori (Edwards-entropy) prior.
+
+Notes, section "Granular dynamics and the trap model": a system is a set of independent
+subsystems, each blocked in a metastable state x for a time tau(x); when it unjams it falls
+into a new state drawn from the prior P0(x), so that the distribution obeys
+
+    dP(x, t)/dt = -P(x, t) / tau(x) + <1/tau>_t P0(x).                      (trap ME)
+
+Every family here is Arrhenius-like in a *barrier* variable b = b(x): the log hop rate is
+
+    log(1/tau) = lr0(drive) - beta(drive) * b,
+
+so the engines never see the family itself, only (lr0, beta) per protocol segment and
+the pair (x, b) per subsystem. A new family is a small frozen dataclass that states the
+barrier map, the prior (sampler, density and tail in b), the drive coefficients and the
+affine observables (each is c0 + c1 * <x>).
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass, fields
+from typing import ClassVar
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MeanObservable:
+    """An ensemble mean that is affine in the state: value = offset + scale * <x>."""
+
+    name: str
+    long_name: str
+    units: str
+    offset: float
+    scale: float
+
+    def from_state_mean(self, mean_x):
+        return self.offset + self.scale * mean_x
+
+    def to_state_mean(self, value):
+        return (value - self.offset) / self.scale
+
+
+class TrapFamily(abc.ABC):
+    """Interface shared by the families (see the module docstring).
+
+    Subclasses are frozen dataclasses whose fields are the model parameters; they set the
+    class attributes below and implement the methods. Parameters are checked in
+    ``__post_init__`` and raise ``ValueError`` naming the parameter.
+    """
+
+    name: ClassVar[str]
+    drive: ClassVar[str]          # name of the drive in scene files ("T", "Gamma")
+    state: ClassVar[str]          # name of the state variable ("E", "phi")
+    state_long_name: ClassVar[str]
+    has_equilibrium: ClassVar[bool]
+
+    # -- to be provided by each family ------------------------------------------------
+    @abc.abstractmethod
+    def rate_coefficients(self, drive):
+        """(lr0, beta) with log(1/tau) = lr0 - beta * b at this drive value."""
+
+    @abc.abstractmethod
+    def barrier(self, x):
+        """Barrier b(x) of a state (the log rate is affine in b)."""
+
+    @abc.abstractmethod
+    def state_of_barrier(self, b):
+        """Inverse of barrier()."""
+
+    @abc.abstractmethod
+    def sample_prior(self, rng, n):
+        """n states drawn from P0; returns (x, b) as float64 arrays."""
+
+    @abc.abstractmethod
+    def prior_tail(self, b):
+        """Prior mass with barrier above b."""
+
+    @abc.abstractmethod
+    def tail_mean_state(self, b):
+        """Prior mean of x conditioned on a barrier above b."""
+
+    @abc.abstractmethod
+    def barrier_range(self):
+        """(b_min, b_max) of the prior support (b_max may be inf)."""
+
+    @abc.abstractmethod
+    def state_range(self):
+        """Open/closed bounds (lo, hi) of x, used to reject unreachable triggers."""
+
+    @abc.abstractmethod
+    def mean_observables(self):
+        """The family's ensemble means, name -> MeanObservable."""
+
+    @abc.abstractmethod
+    def default_histogram_range(self):
+        """(lo, hi) of x used when a histogram request gives no range."""
+
+    # -- shared ----------------------------------------------------------------------
+    def log_rate(self, b, drive):
+        """log(1/tau(b)) at a drive value; finite or -inf, never nan for beta > 0."""
+        lr0, beta = self.rate_coefficients(drive)
+        return lr0 - beta * np.asarray(b, dtype=float)
+
+    def validate_drive(self, drive):
+        """Raise ValueError unless the drive value is allowed for this family."""
+        if not (isinstance(drive, (int, float)) and math.isfinite(drive) and drive > 0):
+            raise ValueError(f"{self.drive} must be a finite number > 0, got {drive!r}")
+
+    def equilibrium_mean_state(self, drive):
+        """<x> in equilibrium at this drive, or None where there is no equilibrium."""
+        return None
+
+    def sample_equilibrium(self, rng, n, drive):
+        """n states from the equilibrium P_eq ∝ P0 tau at this drive; returns (x, b)."""
+        raise ValueError(f"the {self.name} family has no equilibrium state at "
+                         f"{self.drive} = {drive:g}")
+
+    def parameters(self):
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def _positive(owner, name, strict=True):
+    v = getattr(owner, name)
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    ok = ok and (v > 0 if strict else v >= 0)
+    if not ok:
+        raise ValueError(f"{name} must be a finite number {'>' if strict else '>='} 0, got {v!r}")
+
+
+@dataclass(frozen=True)
+class Glass(TrapFamily):
+    """Monthus-Bouchaud exponential trap model (notes, "Granular dynamics and the trap
+    model"; Monthus & Bouchaud 1996).
+
+    Depth E >= 0 with prior rho(E) = exp(-E/Tg)/Tg and tau = tau0 exp(E/T), so b = E,
+    lr0 = -log tau0 and beta = 1/T. For T > Tg the equilibrium P_eq ∝ rho tau is
+    exponential with mean <E> = T Tg / (T - Tg); for T <= Tg <tau> diverges and the
+    system ages.
+    """
+
+    Tg: float = 1.0
+    tau0: float = 1.0
+
+    name: ClassVar[str] = "glass"
+    drive: ClassVar[str] = "T"
+    state: ClassVar[str] = "E"
+    state_long_name: ClassVar[str] = "trap depth"
+    has_equilibrium: ClassVar[bool] = True
+
+    def __post_init__(self):
+        _positive(self, "Tg")
+        _positive(self, "tau0")
+
+    def rate_coefficients(self, drive):
+        return -math.log(self.tau0), 1.0 / drive
+
+    def barrier(self, x):
+        return np.asarray(x, dtype=float)
+
+    def state_of_barrier(self, b):
+        return np.asarray(b, dtype=float)
+
+    def sample_prior(self, rng, n):
+        x = self.Tg * rng.standard_exponential(n)
+        return x, x
+
+    def prior_tail(self, b):
+        return np.exp(-np.asarray(b, dtype=float) / self.Tg)
+
+    def tail_mean_state(self, b):
+        return np.asarray(b, dtype=float) + self.Tg
+
+    def barrier_range(self):
+        return 0.0, math.inf
+
+    def state_range(self):
+        return 0.0, math.inf
+
+    def mean_observables(self):
+        return {"energy": MeanObservable("energy", "mean trap depth <E>", "1", 0.0, 1.0)}
+
+    def default_histogram_range(self):
+        return 0.0, 20.0 * self.Tg
+
+    def equilibrium_mean_state(self, drive):
+        if drive <= self.Tg:
+            return None
+        return drive * self.Tg / (drive - self.Tg)
+
+    def sample_equilibrium(self, rng, n, drive):
+        # P_eq(E) ∝ exp(-E/Tg) exp(E/T): exponential with mean T Tg / (T - Tg).
+        mean = self.equilibrium_mean_state(drive)
+        if mean is None:
+            return super().sample_equilibrium(rng, n, drive)
+        x = mean * rng.standard_exponential(n)
+        return x, x
+
+
+@dataclass(frozen=True)
+class Granular(TrapFamily):
+    """The notes' trap model for tapped grains (section "Granular dynamics and the trap
+    model", after Head).
+
+    Free volume phi in (0, phi_max] with prior P0 = exp[xi^3 s(phi)], s = B log phi, i.e.
+    P0(phi) = (k+1) phi^k / phi_max^(k+1) with k = B xi^3; tau = tau0 exp(A(Gamma)/phi)
+    with A(Gamma) = A0 Gamma^(-A_exponent). The barrier is b = 1/phi, beta = A(Gamma).
+    The trapping-time distribution decays as 1/(tau (log tau)^(2+k)): <tau> is infinite
+    and there is no stationary state; the packing compacts logarithmically.
+    """
+
+    k: float = 2.0
+    phi_max: float = 1.0
+    A0: float = 3.0
+    A_exponent: float = 1.0
+    rho_star: float = 1.0
+    tau0: float = 1.0
+
+    name: ClassVar[str] = "granular"
+    drive: ClassVar[str] = "Gamma"
+    state: ClassVar[str] = "phi"
+    state_long_name: ClassVar[str] = "free volume"
+    has_equilibrium: ClassVar[bool] = False
+
+    def __post_init__(self):
+        if not (isinstance(self.k, (int, float)) and math.isfinite(self.k) and self.k > -1):
+            raise ValueError(f"k must be a finite number > -1, got {self.k!r}")
+        for name in ("phi_max", "A0", "rho_star", "tau0"):
+            _positive(self, name)
+        if not (isinstance(self.A_exponent, (int, float)) and math.isfinite(self.A_exponent)):
+            raise ValueError(f"A_exponent must be a finite number, got {self.A_exponent!r}")
+
+    def A(self, gamma):
+        return self.A0 * gamma ** (-self.A_exponent)
+
+    def rate_coefficients(self, drive):
+        return -math.log(self.tau0), self.A(drive)
+
+    def barrier(self, x):
+        return 1.0 / np.asarray(x, dtype=float)
+
+    def state_of_barrier(self, b):
+        return 1.0 / np.asarray(b, dtype=float)
+
+    def sample_prior(self, rng, n):
+        # 1 - U lies in (0, 1], so phi > 0 unless u**(1/(k+1)) underflows; b = 1/phi is
+        # then inf, which the kernel treats as a trap that never empties (beta > 0).
+        u = 1.0 - rng.random(n)
+        x = self.phi_max * u ** (1.0 / (self.k + 1.0))
+        with np.errstate(divide="ignore"):
+            b = 1.0 / x
+        return x, b
+
+    def prior_tail(self, b):
+        return (1.0 / (np.asarray(b, dtype=float) * self.phi_max)) ** (self.k + 1.0)
+
+    def tail_mean_state(self, b):
+        return (self.k + 1.0) / (self.k + 2.0) / np.asarray(b, dtype=float)
+
+    def barrier_range(self):
+        return 1.0 / self.phi_max, math.inf
+
+    def state_range(self):
+        return 0.0, self.phi_max
+
+    def mean_observables(self):
+        return {
+            "free_volume": MeanObservable("free_volume", "mean free volume <phi>", "1", 0.0, 1.0),
+            "density": MeanObservable(
+                "density", "density rho_star - <phi>", "1", self.rho_star, -1.0
+            ),
+        }
+
+    def default_histogram_range(self):
+        return 0.0, self.phi_max
+
+
+FAMILIES = {cls.name: cls for cls in (Glass, Granular)}

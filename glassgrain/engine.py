@@ -1,0 +1,147 @@
+"""From a Scene to a Dataset: pick the engine, run it, assemble the output.
+
+This is the layer between the scene and the engines: it compiles the protocol, chooses
+``master`` or ``stochastic`` (``auto`` picks the master equation when every requested
+observable is an ensemble mean or a distribution), derives the replicas' random streams
+from one root SeedSequence, and turns either engine's result into the same Dataset.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import observables as obs_registry
+from . import output, rng as rng_mod
+from .dynamics import kernel, master
+from .protocol import TriggerError
+from .scene import SceneError, load_scene
+
+# Keyword overrides of run() and the scene keys they set.
+_RUN_KEYS = ("engine", "replicas", "subsystems", "seed")
+
+
+def choose_engine(scene):
+    """(engine, reason): the engine to use for this scene and why."""
+    if scene.run.engine != "auto":
+        return scene.run.engine, "as asked"
+    kinds = {obs_registry.kind(r.name) for r in scene.run.observables}
+    if kinds <= {"mean", "distribution"}:
+        return "master", "auto: every observable is an ensemble mean or distribution"
+    return "stochastic", "auto: an observable needs replica fluctuations"
+
+
+def run(scene, *, overrides=None, progress=None, **run_overrides):
+    """Run a scene and return its Dataset.
+
+    Parameters
+    ----------
+    scene : Scene or path
+    overrides : dict, optional
+        Dotted scene keys to set first, e.g. ``{"model.Tg": 0.8, "protocol[0].T": 1.2}``.
+    progress : callable(fraction, message) or None
+    **run_overrides
+        ``engine``, ``replicas``, ``subsystems``, ``seed``: shortcuts for ``run.<key>``.
+    """
+    if not hasattr(scene, "run"):
+        scene = load_scene(scene)
+    unknown = set(run_overrides) - set(_RUN_KEYS)
+    if unknown:
+        raise TypeError(f"unknown override(s) {sorted(unknown)}; use overrides= for "
+                        f"scene keys")
+    changes = dict(overrides or {})
+    changes.update({f"run.{k}": v for k, v in run_overrides.items() if v is not None})
+    if changes:
+        scene = scene.with_overrides(changes)
+
+    engine, reason = choose_engine(scene)
+    family, schedule, spec = scene.family, scene.schedule, scene.run
+    times = np.array(spec.times)
+    hist = obs_registry.find(spec.observables, "histogram")
+    corr = obs_registry.find(spec.observables, "correlation")
+    edges = np.array(hist.edges) if hist else None
+    tw = np.array(corr.t_w) if corr else None
+    lags = np.array(corr.lags) if corr else None
+    initial_drive = scene.initial.drive if scene.initial.state == "equilibrium" else None
+    root = rng_mod.root_sequence(spec.seed)
+    horizon = schedule.fixed_end() or schedule.longest_end()
+
+    try:
+        if engine == "master":
+            sol = master.solve(
+                family, schedule, times, initial_drive=initial_drive, hist_edges=edges,
+                corr_tw=tw, corr_lags=lags, accuracy=spec.accuracy,
+                progress=None if progress is None else
+                (lambda f: progress(f, "master equation")))
+            extra_attrs = {f"grid_{k}": v for k, v in sol.grid.items()}
+        else:
+            def report(rep, t):
+                if progress is not None:
+                    frac = (rep + min(t / horizon, 1.0)) / spec.replicas
+                    progress(frac, f"replica {rep + 1}/{spec.replicas}, t = {t:.3g}")
+            sol = kernel.simulate(
+                family, schedule, times, subsystems=spec.subsystems,
+                replicas=spec.replicas,
+                rng_for_replica=lambda i: rng_mod.child_generator(root, i),
+                initial_drive=initial_drive, hist_edges=edges, corr_tw=tw, corr_lags=lags,
+                trigger_rtol=spec.trigger_rtol, progress=report)
+            extra_attrs = {"subsystems": spec.subsystems, "replicas": spec.replicas}
+    except TriggerError as e:
+        raise SceneError(scene.source, "", str(e)) from None
+
+    return _dataset(scene, engine, reason, root, times, sol, extra_attrs, edges, tw, lags)
+
+
+def _dataset(scene, engine, reason, root, times, sol, extra_attrs, edges, tw, lags):
+    family, schedule = scene.family, scene.schedule
+    stochastic = engine == "stochastic"
+    lead = ("replica",) if stochastic else ()
+    variables = obs_registry.to_variables(family, scene.run.observables, times, sol,
+                                          stochastic)
+    variables["step_start"] = (lead + ("step",), sol.step_start,
+                               {"long_name": "start time of each protocol step",
+                                "units": "1"})
+    if schedule.has_triggers and stochastic:
+        variables["switch_bracket"] = (
+            lead + ("step",), sol.switch_bracket,
+            {"long_name": "width of the check interval in which a triggered hold switched "
+                          "(the located switch time is its upper end)", "units": "1"})
+    time_name = "number of taps" if family.name == "granular" else "time"
+    coords = {
+        "time": (("time",), times, {"long_name": f"{time_name} since the protocol start, "
+                                                 f"in units of the hop time scale",
+                                    "units": "1"}),
+        "drive": (lead + ("time",), sol.drive,
+                  {"long_name": f"drive {family.drive} in force", "units": "1"}),
+        "step": (lead + ("time",), sol.step,
+                 {"long_name": "index of the active protocol step (-1 after the end)",
+                  "units": "1"}),
+        "step_description": (("step",), np.array(schedule.descriptions, dtype=object),
+                             {"long_name": "protocol step"}),
+    }
+    if stochastic:
+        coords["replica"] = (("replica",), np.arange(scene.run.replicas), {"units": "1"})
+    if edges is not None:
+        coords["bin"] = (("bin",), 0.5 * (edges[1:] + edges[:-1]),
+                         {"long_name": f"bin centre of {family.state}", "units": "1"})
+        coords["bin_lower"] = (("bin",), edges[:-1], {"units": "1"})
+        coords["bin_upper"] = (("bin",), edges[1:], {"units": "1"})
+    if tw is not None:
+        coords["t_w"] = (("t_w",), tw, {"long_name": "waiting time", "units": "1"})
+        coords["lag"] = (("lag",), lags, {"long_name": "lag after t_w", "units": "1"})
+    attrs = {
+        "title": scene.title,
+        "source": f"glassgrain {engine} engine, trap model ({family.name} family)",
+        "scene_name": scene.name,
+        "scene": scene.to_toml(),
+        "engine": engine,
+        "engine_choice": reason,
+        "family": family.name,
+        "drive_name": family.drive,
+        "seed_entropy": rng_mod.entropy_string(root) if stochastic else "none (deterministic)",
+        "versions": output.versions(),
+        "ramp_treatment": "piecewise-constant drive: ramps are staircases, resolution in "
+                          "step_description",
+        "trigger_rtol": scene.run.trigger_rtol,
+        **extra_attrs,
+    }
+    return output.make_dataset(variables=variables, coords=coords, attrs=attrs)

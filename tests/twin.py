@@ -1,0 +1,140 @@
+"""Plain-Python twin of :func:`glassgrain.dynamics.kernel.advance`.
+
+Written from the kernel's docstring and module description, not from its loop, and kept
+obviously correct rather than fast (pure Python, ``math`` only; the NumPy arrays are used
+as containers and updated in place exactly as the kernel's are):
+
+* subsystems are independent, so each one is advanced alone, in index order, from the
+  block start ``seg_t[0]`` to its end ``seg_t[-1]``;
+* in segment k the hop rate is r = exp(lr0[k] - beta[k] * b); the residual unit
+  exponential R of the current trap is spent against the hazard r * dt of each segment in
+  turn, and the hop happens where it runs out: t_hop = t + R / r;
+* at a hop the next batched draws (a unit exponential and a prior state with its
+  barrier) are taken, in order, from ``pos[0]``;
+* an output time records the state *in force* at that time: the state before a hop for
+  out_t < t_hop, and the state at the block end for out_t < seg_t[-1] (``<=`` when
+  ``final``);
+* correlation: the first hop after a waiting time t_w at t_w + dt means the subsystem
+  survived (did not hop during [t_w, t_w + lag]) for every lag < dt; at the end of the
+  final block, a subsystem with no hop since t_w survived every lag <= t_end - t_w
+  (censoring). Survivors of lags [0, n) are written as a difference row:
+  corr[w, 0] += 1, corr[w, n] -= 1;
+* when a hop is due but the batch is spent, the state is saved with R = 0, the cursor
+  (subsystem, segment, output index; hop time) is set and NEED_RANDOM (1) returned; on
+  the next call the due hop is performed at the cursor time before anything else.
+
+Return values are plain ints: 0 (DONE) and 1 (NEED_RANDOM), matching ``ExitReason``.
+"""
+
+from __future__ import annotations
+
+import math
+
+DONE = 0
+NEED_RANDOM = 1
+
+
+def _bin_of(value, edges):
+    """Histogram bin of ``value`` (numpy.histogram convention: half-open bins, the last one
+    closed), or None outside [edges[0], edges[-1]]."""
+    n_bins = len(edges) - 1
+    for m in range(n_bins):
+        lo, hi = float(edges[m]), float(edges[m + 1])
+        if lo <= value < hi or (m == n_bins - 1 and value == hi):
+            return m
+    return None
+
+
+def _record(j, xi, hi, acc_x, acc_hops, edges, hist):
+    acc_x[j] += xi
+    acc_hops[j] += hi
+    if len(edges) > 1:
+        m = _bin_of(xi, edges)
+        if m is not None:
+            hist[j, m] += 1
+
+
+def _mark_survivor(w, dt, lags, corr, inclusive):
+    """The subsystem survived every lag < dt (<= dt when ``inclusive``)."""
+    n = 0
+    for lag in lags:
+        if lag < dt or (inclusive and lag == dt):
+            n += 1
+    corr[w, 0] += 1
+    corr[w, n] -= 1
+
+
+def advance(seg_t, seg_lr0, seg_beta, out_t, j_first, final,
+            x, b, R, hops, tw_ptr,
+            expo, prior_x, prior_b, pos, cursor, cursor_t,
+            acc_x, acc_hops, edges, hist, tw, lags, corr):
+    """Same signature and semantics as ``kernel.advance`` (see the module docstring)."""
+    n_sub = len(x)
+    n_seg = len(seg_lr0)
+    n_out = len(out_t)
+    n_tw = len(tw)
+    t_end = float(seg_t[n_seg])
+    p = int(pos[0])
+    n_draws = len(expo)
+    resume_i = int(cursor[0])
+    first = resume_i if resume_i >= 0 else 0
+
+    for i in range(first, n_sub):
+        xi, bi, Ri, hi = float(x[i]), float(b[i]), float(R[i]), int(hops[i])
+        w = int(tw_ptr[i]) if n_tw > 0 else 0
+        if i == resume_i:
+            k, j, t = int(cursor[1]), int(cursor[2]), float(cursor_t[0])
+            hop_due = True          # the hazard was spent: the hop is at t = cursor_t
+        else:
+            k, j, t = 0, int(j_first), float(seg_t[0])
+            hop_due = False
+
+        while True:
+            if not hop_due:
+                # Spend R across the segments until it runs out (or the block ends).
+                while k < n_seg:
+                    rate = math.exp(float(seg_lr0[k]) - float(seg_beta[k]) * bi)
+                    hazard = rate * (float(seg_t[k + 1]) - t)
+                    if Ri < hazard:
+                        break
+                    Ri -= hazard
+                    t = float(seg_t[k + 1])
+                    k += 1
+                if k == n_seg:
+                    break               # no further hop in this block
+                t_hop = t + Ri / rate
+                while j < n_out and out_t[j] < t_hop:
+                    _record(j, xi, hi, acc_x, acc_hops, edges, hist)
+                    j += 1
+                if p >= n_draws:
+                    x[i], b[i], R[i], hops[i] = xi, bi, 0.0, hi
+                    if n_tw > 0:
+                        tw_ptr[i] = w
+                    cursor[0], cursor[1], cursor[2] = i, k, j
+                    cursor_t[0] = t_hop
+                    pos[0] = p
+                    return NEED_RANDOM
+                t = t_hop
+            hop_due = False
+            # The hop at t: resolve the waiting times it ends, then draw the new trap.
+            while w < n_tw and tw[w] < t:
+                _mark_survivor(w, t - float(tw[w]), lags, corr, inclusive=False)
+                w += 1
+            xi, bi, Ri = float(prior_x[p]), float(prior_b[p]), float(expo[p])
+            p += 1
+            hi += 1
+
+        while j < n_out and (out_t[j] < t_end or (final and out_t[j] == t_end)):
+            _record(j, xi, hi, acc_x, acc_hops, edges, hist)
+            j += 1
+        if final:
+            while w < n_tw and tw[w] <= t_end:
+                _mark_survivor(w, t_end - float(tw[w]), lags, corr, inclusive=True)
+                w += 1
+        x[i], b[i], R[i], hops[i] = xi, bi, Ri, hi
+        if n_tw > 0:
+            tw_ptr[i] = w
+
+    cursor[0] = -1
+    pos[0] = p
+    return DONE
