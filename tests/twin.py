@@ -102,7 +102,8 @@ def advance(seg_t, seg_lr0, seg_beta, out_t, j_first, final,
                     k += 1
                 if k == n_seg:
                     break               # no further hop in this block
-                t_hop = t + Ri / rate
+                # the hop lies in segment k (min: rounding must not carry it past the end)
+                t_hop = min(t + Ri / rate, float(seg_t[k + 1]))
                 while j < n_out and out_t[j] < t_hop:
                     _record(j, xi, hi, acc_x, acc_hops, edges, hist)
                     j += 1

@@ -98,7 +98,10 @@ def advance(seg_t, seg_lr0, seg_beta, out_t, j_first, final,
     nbuf = expo.shape[0]
     i_start = cursor[0] if cursor[0] >= 0 else 0
     for i in range(i_start, N):
-        if i == cursor[0]:
+        # A subsystem resumed after the batch ran out has its hop due now: perform it
+        # without re-testing the hazard (which may round to zero at a segment's end).
+        pending = i == cursor[0]
+        if pending:
             k = cursor[1]
             j = cursor[2]
             t = cursor_t[0]
@@ -112,22 +115,27 @@ def advance(seg_t, seg_lr0, seg_beta, out_t, j_first, final,
         hi = hops[i]
         w = tw_ptr[i] if W > 0 else 0
         while k < K:
-            r = math.exp(seg_lr0[k] - seg_beta[k] * bi)
-            haz = r * (seg_t[k + 1] - t)
-            if Ri >= haz:
-                Ri -= haz
-                t = seg_t[k + 1]
-                k += 1
-                continue
-            # Ri < haz implies r > 0 and Ri / r < seg_t[k+1] - t: finite.
-            t_hop = t + Ri / r
-            while j < J and out_t[j] < t_hop:
-                _record(j, xi, hi, acc_x, acc_hops, edges, hist)
-                j += 1
+            if pending:
+                pending = False
+                t_hop = t
+            else:
+                r = math.exp(seg_lr0[k] - seg_beta[k] * bi)
+                haz = r * (seg_t[k + 1] - t)
+                if Ri >= haz:
+                    Ri -= haz
+                    t = seg_t[k + 1]
+                    k += 1
+                    continue
+                # Ri < haz implies r > 0 and Ri / r < seg_t[k+1] - t: finite. The min
+                # only guards against rounding past the segment's end.
+                t_hop = min(t + Ri / r, seg_t[k + 1])
+                while j < J and out_t[j] < t_hop:
+                    _record(j, xi, hi, acc_x, acc_hops, edges, hist)
+                    j += 1
             if p >= nbuf:
                 x[i] = xi
                 b[i] = bi
-                R[i] = 0.0      # the hazard is spent: the hop is due at t_hop on resume
+                R[i] = 0.0      # the hazard is spent: the hop is due at t_hop
                 hops[i] = hi
                 if W > 0:
                     tw_ptr[i] = w
@@ -331,61 +339,56 @@ def _triggered_hold(sys_, family, schedule, k, t0, lr0, beta, observables, rtol,
     """Advance one replica through a triggered hold; return (switch time, bracket width).
 
     The hold is cut into lockstep intervals [t_a, t_b]; at each t_b the system mean of the
-    trigger observable is compared with the target. Interval lengths: at most double the
-    previous one, at most half the time a linear extrapolation of the mean needs to reach
-    the target, at least ``rtol`` times the elapsed hold time (the location tolerance),
-    and exactly that once the mean is within five standard errors of the target, where a
-    fluctuation may fire the trigger at any check.
+    trigger observable is compared with the target and the hold ends at the first t_b
+    where it has been reached. Interval lengths: at most double the previous one, at most
+    half the time a linear extrapolation of the mean needs to reach the target, at least
+    ``rtol`` times the elapsed hold time (the location tolerance), and exactly that once
+    the mean is within five standard errors of the target, where a fluctuation may fire
+    the trigger at any check.
     """
     obs = observables[schedule.trigger_observable[k]]
-    target = obs.to_state_mean(schedule.trigger_target[k])
+    value = schedule.trigger_target[k]
+    target = obs.to_state_mean(value)
     max_duration = schedule.trigger_max_duration[k]
+    drive = schedule.drive[k]
+    where = f"protocol[{schedule.step[k]}].until"
     m = float(np.mean(sys_.x))
     rising = target > m
-    drive = schedule.drive[k]
     eq = family.equilibrium_mean_state(drive)
-    if eq is not None and (target > eq if rising else target < eq) and \
-            (m <= eq if rising else m >= eq):
+    if eq is not None and (m <= eq < target if rising else m >= eq > target):
         raise TriggerError(
-            f"protocol[{schedule.step[k]}].until: {obs.name} never reaches {schedule.trigger_target[k]:g} at "
-            f"{family.drive} = {drive:g}: it relaxes towards "
-            f"{obs.from_state_mean(eq):g} from {obs.from_state_mean(m):g}")
-    reached = (lambda v: v >= target) if rising else (lambda v: v <= target)
+            f"{where}: {obs.name} never reaches {value:g} at {family.drive} = {drive:g}: "
+            f"it relaxes towards {obs.from_state_mean(eq):g} from {obs.from_state_mean(m):g}")
+
+    def reached(v):
+        return v >= target if rising else v <= target
+
     noise = float(np.std(sys_.x)) / math.sqrt(sys_.x.size)
-    if reached(m):
-        return t0, 0.0
+    lr0_a, beta_a = np.array([lr0]), np.array([beta])
     min_h = rtol * family.tau0
-    h = min_h
-    t = t0
-    lr0_a = np.array([lr0])
-    beta_a = np.array([beta])
-    while True:
-        elapsed = t - t0
-        if elapsed >= max_duration:
+    h, t, width = min_h, t0, 0.0
+    while not reached(m):
+        if t - t0 >= max_duration:
             raise TriggerError(
-                f"protocol[{schedule.step[k]}].until: {obs.name} did not reach {schedule.trigger_target[k]:g} within "
-                f"max_duration = {max_duration:g} at {family.drive} = {drive:g} "
-                f"(last value {obs.from_state_mean(m):g})")
+                f"{where}: {obs.name} did not reach {value:g} within max_duration = "
+                f"{max_duration:g} at {family.drive} = {drive:g} (last value "
+                f"{obs.from_state_mean(m):g})")
         t_b = min(t + h, t0 + max_duration)
         sys_.advance(np.array([t, t_b]), lr0_a, beta_a, False, report)
         m_new = float(np.mean(sys_.x))
         width = t_b - t
-        if reached(m_new):
-            if last:
-                # the final segment of the protocol still has to record outputs at t_b
-                sys_.advance(np.array([t_b, t_b]), lr0_a, beta_a, True, report)
-            return t_b, width
-        slope = abs(m_new - m) / width
         floor = max(min_h, rtol * (t_b - t0))
         distance = abs(target - m_new)
+        slope = abs(m_new - m) / width
         if distance < 5.0 * noise:
-            # Within a few standard errors of the target a fluctuation may fire the
-            # trigger at any check: check at the stated tolerance.
             h = floor
+        elif slope > 0.0:
+            h = max(floor, min(2.0 * width, 0.5 * distance / slope))
         else:
-            grow = 2.0 * width
-            if slope > 0.0:
-                grow = min(grow, 0.5 * distance / slope)
-            h = max(floor, grow)
+            h = max(floor, 2.0 * width)
         t, m = t_b, m_new
-
+    if last:
+        # The protocol ends with this hold: record the outputs at the switch time and
+        # censor the correlation counts there.
+        sys_.advance(np.array([t, t]), lr0_a, beta_a, True, report)
+    return t, width

@@ -30,7 +30,9 @@ advanced by the exact solution of dP_i/dt = -r_i P_i + a(t) m_i,
     P_i(sigma) = exp(-z_i sigma) P_i + m_i h sum_q c_q q! sigma^(q+1) phi_{q+1}(z_i sigma),
 
 z_i = r_i h. c_1..c_3 follow from a(sigma_j) = sum_i r_i P_i(sigma_j) at the Lobatto nodes
-sigma_j in {(5-√5)/10, (5+√5)/10, 1} (Lobatto IIIA: order 6). The coupling is rank one, so
+sigma_j in {(5-√5)/10, (5+√5)/10, 1} (4-node Lobatto IIIA collocation: classical order 6,
+local error h^7 measured on non-stiff steps; on the stiff trap-model spectrum the global
+order drops to about the stage order, measured 3.3 to 4). The coupling is rank one, so
 a step is a 3x3 solve and O(cells) work. Written with the identity
 q! z phi_{q+1}(z) = 1 - q! phi_q(z) and sum_i m_i = 1, the 3x3 system has only positive
 entries (no cancellation), and fixing c_0 = a(t_n) keeps it well conditioned when the
@@ -44,9 +46,23 @@ exact stopping points. Each step is renormalised (the scheme conserves mass to i
 order; renormalising keeps sum P = 1 to rounding) and P is kept >= 0.
 
 *Accuracy rule* (``solve``). With a = accuracy / x_unit (x_unit = prior mean state):
-steps_per_decade = ceil(STEPS_COEF * a^(-1/6)) and panel_scale = PANEL_COEF * a^(1/8),
-the exponents being the measured orders 6 (time) and 8 (grid); the coefficients are
-calibrated so that the error of <x>(t) is below ``accuracy`` (tests/test_master.py).
+steps_per_decade = ceil(STEPS_COEF * a^(-1/TIME_RULE_ORDER)) and panel_scale =
+PANEL_COEF * a^(1/GRID_ORDER); the exponents are the lowest measured orders (time 3.3,
+rounded down to 3; grid 8) and the coefficients put each of the two errors below a/2 in
+the worst case measured (glass aging below Tg for time, glass above Tg for the grid);
+tests/test_master.py checks the rule against much finer runs.
+
+Observables
+-----------
+Histograms use passive nodes (Gauss-Legendre in s on each bin's barrier interval, cut
+at the panel edges) that follow a(t) but do not feed it; the part of a bin above b_max
+follows the tail cell. The two-time correlation Pi(t_w + lag, t_w) =
+sum_i P_i(t_w) exp(-sum_k r_{k,i} dt_k) is exact given P(t_w), over the realised
+segments. Triggers are evaluated on the ensemble mean after every step; the switch time
+is the root, found with brentq, of the observable at the end of a step of variable
+length, and a trigger that cannot fire (target beyond the hold's equilibrium value as
+seen from the current value, or outside the state range) or has not fired after its
+max_duration raises ``protocol.TriggerError``.
 """
 
 from __future__ import annotations
@@ -61,10 +77,11 @@ from scipy.optimize import brentq
 from glassgrain.protocol import TriggerError
 
 NODES_PER_PANEL = 4
-TIME_ORDER = 6
+TIME_ORDER = 6                # classical order of the collocation
+TIME_RULE_ORDER = 3           # lowest measured global order (stiff order reduction)
 GRID_ORDER = 2 * NODES_PER_PANEL
-STEPS_COEF = 1.0
-PANEL_COEF = 4.0
+STEPS_COEF = 0.25
+PANEL_COEF = 3.5
 _FIRST_STEP = 1.0e-3          # tau0 = _FIRST_STEP / fastest rate of the segment
 _TAIL_EPS = 1.0e-3            # r(b_max) t_end <= _TAIL_EPS * accuracy
 _SQ5 = math.sqrt(5.0)
@@ -200,9 +217,9 @@ class _Grid:
     """Nodes of the discretisation: the first ``n_active`` carry the dynamics (the last
     of them is the tail cell), the rest are passive histogram nodes.
 
-    ``hist_bin`` gives each passive node's bin; ``hist_tail[j]`` is the prior mass of bin j
-    above b_max divided by the tail cell's mass (that part of the bin follows the tail
-    cell, where u = P/P0 no longer depends on b).
+    ``hist_bin`` gives each passive node's bin; ``hist_tail[j]`` is the fraction of the
+    tail cell's prior mass that falls in bin j (above b_max, u = P/P0 no longer depends
+    on b, so that part of the bin holds this fraction of the tail cell).
     """
 
     b: np.ndarray
@@ -318,14 +335,18 @@ def _build_grid(family, schedule, *, panel_scale, tail_eps, initial_drive=None,
     info = {"cells": n_active, "panels": len(edges) - 1,
             "nodes_per_panel": NODES_PER_PANEL, "b_min": float(b_min),
             "b_max": float(b_max), "panel_scale": float(panel_scale),
-            "tail_mass": tail_mass / norm, "grid_order": GRID_ORDER}
+            "tail_mass": float(tail_mass / norm), "grid_order": GRID_ORDER}
     if hist_edges is None:
         return _Grid(b=b, m=m, x=x, n_active=n_active, info=info)
 
     # Histogram: each bin's barrier interval, cut at the panel edges so the nodes see the
     # same resolution as the active grid, carries its own passive nodes.
+    # Edges outside the state range hold no subsystem; clipping them in x first keeps
+    # the barrier map (which may be decreasing, b = 1/phi) from folding them back in.
+    x_lo, x_hi = family.state_range()
+    xe = np.clip(np.asarray(hist_edges, dtype=float), x_lo, x_hi)
     with np.errstate(divide="ignore"):
-        be = np.asarray(family.barrier(np.asarray(hist_edges, dtype=float)), dtype=float)
+        be = np.asarray(family.barrier(xe), dtype=float)
     be = np.where(np.isnan(be), math.inf, be)
     lo_b = np.clip(np.minimum(be[:-1], be[1:]), b_min, math.inf)
     hi_b = np.clip(np.maximum(be[:-1], be[1:]), b_min, math.inf)
@@ -386,12 +407,18 @@ def _rates(family, drive, b):
         return np.exp(lr0 - beta * b)
 
 
-def _initial_state(family, grid, initial_drive):
-    if initial_drive is None:
-        return grid.m.copy()
-    if family.equilibrium_mean_state(initial_drive) is None:
+def _check_equilibrium(family, initial_drive):
+    if initial_drive is not None and family.equilibrium_mean_state(initial_drive) is None:
         raise ValueError(f"initial_drive: the {family.name} family has no equilibrium at "
                          f"{family.drive}={initial_drive!r}")
+
+
+def _initial_state(family, grid, initial_drive):
+    """Prior P0 (fresh draws) or the equilibrium P0 tau at ``initial_drive``, formed in
+    log space because tau alone overflows."""
+    if initial_drive is None:
+        return grid.m.copy()
+    _check_equilibrium(family, initial_drive)
     lr0, beta = family.rate_coefficients(float(initial_drive))
     with np.errstate(divide="ignore"):
         lw = np.log(grid.m) + beta * grid.b
@@ -460,6 +487,7 @@ def _integrate(family, grid, schedule, times, *, steps_per_decade, initial_drive
     realised = []                  # (t_start, t_end, segment) for the correlation
     n_steps_taken = 0
     j_out = 0
+    tw_set = set() if tw is None else set(tw.tolist())
 
     def record(t, k):
         nonlocal j_out
@@ -471,13 +499,11 @@ def _integrate(family, grid, schedule, times, *, steps_per_decade, initial_drive
                 out_step[j_out] = schedule.step[k]
                 if out_hist is not None:
                     hist = np.bincount(grid.hist_bin, weights=P[na:], minlength=nb)
-                    u_tail = P[na - 1] / m[na - 1] if m[na - 1] > 0 else 0.0
-                    out_hist[j_out] = hist + grid.hist_tail * u_tail
+                    out_hist[j_out] = hist + grid.hist_tail * P[na - 1]
             j_out += 1
         if tw is not None and t in tw_set and t not in saved_tw:
             saved_tw[t] = P[:na].copy()
 
-    tw_set = set() if tw is None else set(tw.tolist())
     t = 0.0
     t_anchor = 0.0                 # start of the geometric step sequence
     tau0 = math.nan
@@ -523,19 +549,21 @@ def _integrate(family, grid, schedule, times, *, steps_per_decade, initial_drive
             dh, new_mean = _step(P, r, m, x, na, h, _NODES, work)
             n_steps_taken += 1
             if triggered and sign * (obs.from_state_mean(new_mean) - target) >= 0.0:
-                P_n, t_n = P.copy(), t
+                t_n = t
 
                 def miss(hh):
                     return sign * (obs.from_state_mean(
-                        _step(P_n, r, m, x, na, hh, _NODES, work)[1]) - target)
+                        _step(P, r, m, x, na, hh, _NODES, work)[1]) - target)
 
-                xtol = trigger_rtol * (t_n - t_seg + h) / 2.0
-                hh = brentq(miss, 0.0, h, xtol=max(xtol, 1e-300), rtol=4 * np.finfo(float).eps)
-                # brentq brackets the root; take the side on which it has fired.
-                dh, new_mean = _step(P_n, r, m, x, na, hh, _NODES, work)
+                # Root of the observable on the step end as a function of the step
+                # length: a smooth function, and the state at the switch keeps the
+                # full (endpoint) order of the scheme.
+                xtol = max(trigger_rtol * (t_n - t_seg + h) / 2.0, 1e-300)
+                hh = brentq(miss, 0.0, h, xtol=xtol, rtol=4 * np.finfo(float).eps)
+                # brentq's point lies within xtol of the root; take the side that fired.
                 if miss(hh) < 0.0:
                     hh = min(h, hh + xtol)
-                    dh, new_mean = _step(P_n, r, m, x, na, hh, _NODES, work)
+                dh, new_mean = _step(P, r, m, x, na, hh, _NODES, work)
                 t_next = t_n + hh
                 fired = True
             P, work = work, P
@@ -580,6 +608,7 @@ def _integrate(family, grid, schedule, times, *, steps_per_decade, initial_drive
 
     info = dict(grid.info or {})
     info.update({"steps_per_decade": float(steps_per_decade), "time_order": TIME_ORDER,
+                 "time_rule_order": TIME_RULE_ORDER,
                  "steps": n_steps_taken, "first_step_factor": _FIRST_STEP})
     return MasterSolution(mean_state=out_mean, hops=out_hops, histogram=out_hist,
                           correlation=corr, step_start=step_start, end_time=end_time,
@@ -642,7 +671,7 @@ def solve(family, schedule, times, *, initial_drive=None, hist_edges=None,
         that has not hopped, over the realised segments (triggered switches included).
     accuracy : float
         Target absolute error of <x>(t). Rule, with a = accuracy / x_unit and x_unit the
-        prior mean state: steps_per_decade = ceil(STEPS_COEF a^(-1/6)), panel width =
+        prior mean state: steps_per_decade = ceil(STEPS_COEF a^(-1/3)), panel width =
         PANEL_COEF a^(1/8) min(1/beta, prior scale), b_max where r t_end <= 1e-3 a.
     trigger_rtol : float
         Relative tolerance of a triggered switch time (relative to the time spent in
@@ -662,10 +691,11 @@ def solve(family, schedule, times, *, initial_drive=None, hist_edges=None,
         that has not fired after its max_duration.
     """
     times = _check_inputs(times, hist_edges, corr_tw, corr_lags, accuracy, trigger_rtol)
+    _check_equilibrium(family, initial_drive)
     b_min = family.barrier_range()[0]
     x_unit = abs(float(family.tail_mean_state(b_min)))
     a = accuracy / x_unit
-    steps_per_decade = math.ceil(STEPS_COEF * a ** (-1.0 / TIME_ORDER))
+    steps_per_decade = math.ceil(STEPS_COEF * a ** (-1.0 / TIME_RULE_ORDER))
     panel_scale = PANEL_COEF * a ** (1.0 / GRID_ORDER)
     grid = _build_grid(family, schedule, panel_scale=panel_scale, tail_eps=_TAIL_EPS * a,
                        initial_drive=initial_drive, hist_edges=hist_edges)

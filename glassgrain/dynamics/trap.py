@@ -249,7 +249,7 @@ class Granular(TrapFamily):
         # then inf, which the kernel treats as a trap that never empties (beta > 0).
         u = 1.0 - rng.random(n)
         x = self.phi_max * u ** (1.0 / (self.k + 1.0))
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", over="ignore"):
             b = 1.0 / x
         return x, b
 
