@@ -72,6 +72,10 @@ def _cmd_run(args, parser):
     path = args.output or scene.output_path
     if os.path.exists(path) and not args.overwrite:
         raise OutputExistsError(f"{path} exists; pass --overwrite to replace it")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise SceneError(args.scene, "output.path" if not args.output else "",
+                         f"cannot write {path}: the folder {folder} does not exist")
     engine, reason = choose_engine(scene)
     print(f"glassgrain: {scene.name}: engine {engine} ({reason})", file=sys.stderr)
     bar = _Progress(sys.stderr)
@@ -80,7 +84,10 @@ def _cmd_run(args, parser):
         ds = run(scene, progress=bar)
     finally:
         bar.close()
-    write_netcdf(ds, path, overwrite=args.overwrite)
+    try:
+        write_netcdf(ds, path, overwrite=args.overwrite)
+    except PermissionError as e:
+        raise SceneError(args.scene, "", f"cannot write {path}: {e.strerror}") from None
     print(f"glassgrain: wrote {path} ({time.perf_counter() - start:.2f} s)",
           file=sys.stderr)
     return 0

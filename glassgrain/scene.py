@@ -170,9 +170,17 @@ class _Fields:
         self.used.add(key)
         if key not in self.data:
             if default is _REQUIRED:
-                self.fail(key, "is required")
+                self.missing(key)
             return default
         return self.data[key]
+
+    def missing(self, *keys, message="is required"):
+        """Fail on a missing key, blaming a misspelling of it where one is present."""
+        for key in keys:
+            for k in difflib.get_close_matches(key, [str(k) for k in self.data], n=1):
+                if k not in keys:
+                    self.fail(k, f'unknown key (did you mean "{key}"?)')
+        self.fail(keys[0], message)
 
     def number(self, key, default=_REQUIRED, low=None, low_open=True, high=None):
         v = self.raw(key, default)
@@ -323,8 +331,10 @@ def _parse_step(f, family):
     if kind == "hold":
         drive = _drive(f, family)
         has_d, has_u = f.has("duration"), f.has("until")
-        if has_d == has_u:
-            f.fail("duration", "a hold takes exactly one of duration or until")
+        if has_d and has_u:
+            f.fail("duration", "a hold takes exactly one of duration or until, not both")
+        if not (has_d or has_u):
+            f.missing("duration", "until", message="a hold needs a duration or an until")
         if has_d:
             step = Hold(drive, duration=f.number("duration", low=0.0))
         else:
@@ -495,7 +505,7 @@ def dump_toml(table):
             return repr(v) if math.isfinite(v) else ("nan" if v != v else
                                                      ("inf" if v > 0 else "-inf"))
         if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+            return _basic_string(v)
         if isinstance(v, list):
             return "[" + ", ".join(value(x) for x in v) + "]"
         if isinstance(v, dict):
@@ -520,9 +530,23 @@ def dump_toml(table):
     return "\n".join(lines).lstrip("\n") + "\n"
 
 
+_ESCAPES = {"\\": "\\\\", '"': '\\"', "\b": "\\b", "\t": "\\t", "\n": "\\n",
+            "\f": "\\f", "\r": "\\r"}
+
+
+def _basic_string(text):
+    """A TOML basic string: quotes, backslashes and control characters escaped."""
+    out = []
+    for ch in text:
+        if ch in _ESCAPES:
+            out.append(_ESCAPES[ch])
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
 def _key(k):
-    return k if k.replace("_", "").replace("-", "").isalnum() else value_quote(k)
-
-
-def value_quote(k):
-    return '"' + k.replace('"', '\\"') + '"'
+    bare = k and all(c.isascii() and (c.isalnum() or c in "_-") for c in k)
+    return k if bare else _basic_string(k)

@@ -567,3 +567,19 @@ def test_trigger_that_never_fires_is_a_user_error(tmp_path, capsys, engine):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.toml"]
     assert "protocol[1].until" in err, (
         f"the {engine} engine's error does not name the field path protocol[1].until:\n{err}")
+
+
+def test_output_folder_that_does_not_exist_is_a_user_error(tmp_path, capsys):
+    """-o into a missing folder is the user's mistake like an existing file: exit 2, one
+    line naming the path, no traceback (and ideally before the engine runs)."""
+    scene_path = _write(tmp_path, SCENE)
+    out = tmp_path / "no" / "such" / "folder" / "out.nc"
+    try:
+        status = cli.main(["run", str(scene_path), "-o", str(out), "--subsystems", "200"])
+    except OSError as e:
+        pytest.fail(f"glassgrain run -o {out} raised {type(e).__name__}: {e} (a traceback "
+                    f"and exit status 1 on the command line) instead of exiting with 2")
+    err = capsys.readouterr().err
+    assert status == 2, err
+    assert "Traceback" not in err and str(out.parent) in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.toml"]

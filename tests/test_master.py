@@ -331,19 +331,21 @@ def test_unreachable_trigger_beyond_equilibrium_raises():
     # From equilibrium at T = 1.5 (E = 3), a hold at T = 2 relaxes towards E = 2: a
     # target of 1.5 lies beyond that equilibrium on the far side.
     sched = pr.compile([hold(2.0, observable="energy", reaches=1.5)])
-    with pytest.raises(TriggerError, match="equilibrium value 2"):
+    with pytest.raises(TriggerError,
+                       match=r"protocol\[0\]\.until: energy never reaches 1.5 .*value 2"):
         master.solve(GLASS, sched, [0.0], initial_drive=1.5)
 
 
 def test_trigger_not_fired_within_max_duration_raises():
     sched = pr.compile([pr.Hold(2.0, until=pr.Trigger("energy", 3.5, max_duration=1e3))])
-    with pytest.raises(TriggerError, match="did not fire"):
+    with pytest.raises(TriggerError,
+                       match=r"protocol\[0\]\.until: energy did not reach 3.5 within"):
         master.solve(GLASS, sched, [0.0], initial_drive=1.5)
 
 
 def test_trigger_unknown_observable_raises():
     sched = pr.compile([hold(2.0, observable="density", reaches=1.0)])
-    with pytest.raises(TriggerError, match="energy"):
+    with pytest.raises(TriggerError, match=r"protocol\[0\]\.until\.observable.*energy"):
         master.solve(GLASS, sched, [0.0])
 
 

@@ -373,6 +373,30 @@ def test_round_trip_base_scene(base):
     assert loads_scene(scene.to_toml(), "base.toml") == scene
 
 
+@pytest.mark.parametrize("title", [
+    'quote " and back \\ slash', "unicode é ∞", "tab\there",
+    "two\nlines", "carriage\rreturn", "control\x01char",
+], ids=["quote-backslash", "unicode", "tab", "newline", "carriage-return", "control-char"])
+def test_round_trip_string_escapes(title):
+    """Any string a scene can hold (TOML basic strings allow escapes such as \\n) must dump
+    to TOML that loads back; the `scene` attribute of every output depends on it."""
+    scene = loads_scene(GLASS, "g.toml").with_overrides({"scene.title": title})
+    assert scene.title == title
+    text = scene.to_toml()
+    try:
+        again = loads_scene(text, "g.toml")
+    except SceneError as e:
+        pytest.fail(f"Scene.to_toml() wrote invalid TOML for title {title!r}: {e}\n{text}")
+    assert again == scene
+
+
+def test_round_trip_large_seed_and_tiny_floats():
+    scene = loads_scene(GLASS, "g.toml").with_overrides(
+        {"run.seed": 2**127 + 5, "protocol[0].duration": 1e-300,
+         "run.times": {"values": [1e-301, 20.0]}})
+    assert loads_scene(scene.to_toml(), "g.toml") == scene
+
+
 def test_round_trip_keeps_overrides():
     scene = loads_scene(GLASS, "g.toml").with_overrides({"model.Tg": 0.8,
                                                           "protocol[1].T": 1.5})

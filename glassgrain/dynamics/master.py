@@ -427,31 +427,40 @@ def _initial_state(family, grid, initial_drive):
     return P / P[:grid.n_active].sum()
 
 
+def _trigger_where(schedule, k):
+    """Scene field path of segment k's trigger, as the event kernel names it."""
+    return f"protocol[{schedule.step[k]}].until"
+
+
 def _trigger_check(family, schedule, k, mean):
     """Raise TriggerError where the trigger of segment k cannot fire from the state mean
-    ``mean``; return (observable, target, current value)."""
+    ``mean``; return (observable, target, current value).
+
+    The rule is the event kernel's, in the state variable: rising (target > <x>) never
+    fires if <x> <= x_eq < target, falling if <x> >= x_eq > target, x_eq the equilibrium
+    mean at the hold's drive (families without equilibrium skip this check).
+    """
+    where = _trigger_where(schedule, k)
     name = schedule.trigger_observable[k]
     target = float(schedule.trigger_target[k])
     drive = float(schedule.drive[k])
     observables = family.mean_observables()
     if name not in observables:
-        raise TriggerError(f"trigger observable {name!r} is not one of the {family.name} "
+        raise TriggerError(f"{where}.observable: {name!r} is not one of the {family.name} "
                            f"family's mean observables {sorted(observables)}")
     obs = observables[name]
     v0 = obs.from_state_mean(mean)
     lo, hi = family.state_range()
     xt = obs.to_state_mean(target)
     if not (lo < xt < hi):
-        raise TriggerError(f"trigger {name} = {target:g} needs <{family.state}> = {xt:g}, "
-                           f"outside the state range ({lo:g}, {hi:g})")
+        raise TriggerError(f"{where}.reaches: {name} = {target:g} needs <{family.state}> = "
+                           f"{xt:g}, outside the state range ({lo:g}, {hi:g})")
     x_eq = family.equilibrium_mean_state(drive)
-    if x_eq is not None:
-        v_eq = obs.from_state_mean(x_eq)
-        if (v0 < v_eq <= target) or (target <= v_eq < v0):
-            raise TriggerError(
-                f"trigger {name} = {target:g} never fires: at {family.drive} = {drive:g} "
-                f"{name} relaxes from {v0:g} towards its equilibrium value {v_eq:g}, and "
-                f"the target lies beyond it")
+    if x_eq is not None and (mean <= x_eq < xt if xt > mean else mean >= x_eq > xt):
+        raise TriggerError(
+            f"{where}: {name} never reaches {target:g} at {family.drive} = {drive:g}: it "
+            f"relaxes from {v0:g} towards its equilibrium value "
+            f"{obs.from_state_mean(x_eq):g}, and the target lies beyond it")
     return obs, target, v0
 
 
@@ -576,9 +585,9 @@ def _integrate(family, grid, schedule, times, *, steps_per_decade, initial_drive
                 progress(min(1.0, (k + _log_fraction(t - t_seg, t_end - t_seg, tau0)) / K))
         if triggered and not fired:
             raise TriggerError(
-                f"trigger {schedule.trigger_observable[k]} = {target:g} did not fire within "
+                f"{_trigger_where(schedule, k)}: {obs.name} did not reach {target:g} within "
                 f"max_duration = {schedule.trigger_max_duration[k]:g} at {family.drive} = "
-                f"{drive:g} (segment {k}, step {schedule.step[k]})")
+                f"{drive:g} (last value {obs.from_state_mean(mean):g})")
         realised.append((t_seg, t, k))
     end_time = t
     # Outputs at exactly the end of the protocol belong to the last segment.
