@@ -72,7 +72,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.optimize import brentq
 
 from glassgrain.protocol import TriggerError
 
@@ -568,6 +567,8 @@ def _integrate(family, grid, schedule, times, *, steps_per_decade, initial_drive
                 # length: a smooth function, and the state at the switch keeps the
                 # full (endpoint) order of the scheme.
                 xtol = max(trigger_rtol * (t_n - t_seg + h) / 2.0, 1e-300)
+                from scipy.optimize import brentq  # deferred: 0.3 s of start-up
+
                 hh = brentq(miss, 0.0, h, xtol=xtol, rtol=4 * np.finfo(float).eps)
                 # brentq's point lies within xtol of the root; take the side that fired.
                 if miss(hh) < 0.0:
