@@ -107,6 +107,63 @@ class NowakCycle:
 
 
 @dataclass(frozen=True)
+class AmplitudeJump:
+    """Josserand's amplitude jump: drive ``prepare`` until a trigger fires (e.g. tap at
+    Gamma_a until the density reaches rho_target), then drive ``then`` for ``duration``.
+    Sugar over two holds."""
+
+    prepare: float
+    until: Trigger
+    then: float
+    duration: float
+    kind = "amplitude_jump"
+
+    def expand(self):
+        return [("amplitude jump, prepare", Hold(self.prepare, until=self.until)),
+                ("amplitude jump, after", Hold(self.then, duration=self.duration))]
+
+
+@dataclass(frozen=True)
+class Kovacs:
+    """Kovacs' memory protocol: (optionally hold at ``T0`` for ``equilibrate``), hold at
+    ``T1`` until the observable reaches ``target`` (its equilibrium value at ``T2``, filled
+    in by the scene from the family), then hold at ``T2`` for ``duration``. Sugar over
+    holds; the drives are the family's (T or Gamma)."""
+
+    T1: float
+    T2: float
+    observable: str
+    target: float
+    duration: float
+    T0: float | None = None
+    equilibrate: float | None = None
+    max_duration: float = Trigger.max_duration
+    kind = "kovacs"
+
+    def expand(self):
+        phases = []
+        if self.equilibrate is not None:
+            phases.append(("kovacs, equilibrate", Hold(self.T0, duration=self.equilibrate)))
+        trigger = Trigger(self.observable, self.target, self.max_duration)
+        phases.append(("kovacs, quench", Hold(self.T1, until=trigger)))
+        phases.append(("kovacs, memory", Hold(self.T2, duration=self.duration)))
+        return phases
+
+
+def expand(steps):
+    """The basic steps (holds, staircases, cycles) of a protocol as (description, step,
+    entry) triples, ``entry`` the index of the protocol entry a step came from (sugar
+    steps such as ``kovacs`` expand to several labelled holds)."""
+    out = []
+    for i, s in enumerate(steps):
+        parts = s.expand() if hasattr(s, "expand") else [(None, s)]
+        for label, step in parts:
+            text = step.describe() if label is None else f"{label}: {step.describe()}"
+            out.append((text, step, i))
+    return out
+
+
+@dataclass(frozen=True)
 class Schedule:
     """Flat arrays describing the protocol as constant-drive segments.
 
@@ -117,7 +174,10 @@ class Schedule:
     duration : (K,) float
         Segment duration; nan where the segment ends on a trigger.
     step : (K,) int
-        Index of the protocol step the segment belongs to.
+        Index of the (basic) protocol step the segment belongs to; sugar entries such as
+        ``kovacs`` expand into several basic steps.
+    entry : (n_steps,) int
+        Index of the protocol entry (``protocol[i]`` in the scene) of each basic step.
     trigger_observable : tuple of (str or None), length K
     trigger_target : (K,) float
         Target value of the trigger (nan where none).
@@ -133,6 +193,11 @@ class Schedule:
     trigger_target: np.ndarray
     trigger_max_duration: np.ndarray
     descriptions: tuple
+    entry: np.ndarray
+
+    def where(self, k):
+        """The scene field path of segment k's protocol entry, for error messages."""
+        return f"protocol[{self.entry[self.step[k]]}]"
 
     @property
     def n_segments(self):
@@ -157,9 +222,10 @@ class Schedule:
 
 
 def compile(steps):
-    """Flatten protocol steps into a :class:`Schedule`."""
+    """Flatten protocol steps (sugar expanded) into a :class:`Schedule`."""
+    basic = expand(steps)
     drive, duration, step, tobs, ttarget, tmax = [], [], [], [], [], []
-    for s_index, s in enumerate(steps):
+    for s_index, (_, s, _) in enumerate(basic):
         for d, dur, trig in s.segments():
             drive.append(d)
             duration.append(math.nan if dur is None else dur)
@@ -174,5 +240,6 @@ def compile(steps):
         trigger_observable=tuple(tobs),
         trigger_target=np.array(ttarget, dtype=float),
         trigger_max_duration=np.array(tmax, dtype=float),
-        descriptions=tuple(s.describe() for s in steps),
+        descriptions=tuple(text for text, _, _ in basic),
+        entry=np.array([i for _, _, i in basic], dtype=np.int64),
     )

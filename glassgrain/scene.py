@@ -18,7 +18,7 @@ import numpy as np
 from . import observables as obs_registry
 from .dynamics.trap import FAMILIES
 from .observables import ObservableRequest
-from .protocol import Hold, NowakCycle, Staircase, Trigger, compile
+from .protocol import AmplitudeJump, Hold, Kovacs, NowakCycle, Staircase, Trigger, compile, expand
 
 ENGINES = ("stochastic", "master", "auto")
 _REQUIRED = object()
@@ -326,8 +326,15 @@ def _parse_initial(raw, family, source):
     return Initial(state, drive)
 
 
+STEP_KINDS = ("hold", "staircase", "nowak_cycle", "amplitude_jump", "kovacs")
+
+
 def _parse_step(f, family):
-    kind = f.choice("kind", ("hold", "staircase", "nowak_cycle"))
+    kind = f.choice("kind", STEP_KINDS)
+    if kind == "amplitude_jump":
+        return _parse_amplitude_jump(f, family)
+    if kind == "kovacs":
+        return _parse_kovacs(f, family)
     if kind == "hold":
         drive = _drive(f, family)
         has_d, has_u = f.has("duration"), f.has("until")
@@ -360,15 +367,59 @@ def _parse_step(f, family):
     return NowakCycle(low, high, n, duration, repeats)
 
 
+def _parse_amplitude_jump(f, family):
+    """Josserand: ``<drive>_a`` until the trigger fires, then ``<drive>_b`` for duration."""
+    a, b = f"{family.drive}_a", f"{family.drive}_b"
+    prepare = f.number(a, low=0.0)
+    until = _parse_trigger(_Fields(f.raw("until"), f.where("until"), f.source), family)
+    then = f.number(b, low=0.0)
+    duration = f.number("duration", low=0.0)
+    f.done(["kind", a, "until", b, "duration"])
+    return AmplitudeJump(prepare, until, then, duration)
+
+
+def _parse_kovacs(f, family):
+    """Kovacs: [<drive>0 for equilibrate,] <drive>1 until the observable reaches its
+    equilibrium value at <drive>2 (or ``reaches`` where the family has no equilibrium),
+    then <drive>2 for duration."""
+    d0, d1, d2 = (f"{family.drive}{i}" for i in range(3))
+    means = family.mean_observables()
+    observable = f.choice("observable", tuple(means), next(iter(means)))
+    t1 = f.number(d1, low=0.0)
+    t2 = f.number(d2, low=0.0)
+    eq = family.equilibrium_mean_state(t2)
+    if f.has("reaches"):
+        target = f.number("reaches")
+    elif eq is None:
+        f.fail(d2, f"the {family.name} family has no equilibrium at {family.drive} = "
+                   f"{t2:g}; give the switching value as reaches = ...")
+    else:
+        target = means[observable].from_state_mean(eq)
+    _check_target(f, "reaches", family, observable, target)
+    duration = f.number("duration", low=0.0)
+    t0 = equilibrate = None
+    if f.has(d0) or f.has("equilibrate"):
+        t0 = f.number(d0, low=0.0)
+        equilibrate = f.number("equilibrate", low=0.0)
+    max_duration = f.number("max_duration", Trigger.max_duration, low=0.0)
+    f.done(["kind", "observable", d0, "equilibrate", d1, d2, "reaches", "duration",
+            "max_duration"])
+    return Kovacs(t1, t2, observable, target, duration, t0, equilibrate, max_duration)
+
+
+def _check_target(f, key, family, name, target):
+    m = family.mean_observables()[name]
+    lo, hi = sorted(m.from_state_mean(np.array(family.state_range())))
+    if not lo < target < hi:
+        f.fail(key, f"{name} lies in ({lo:g}, {hi:g}) in the {family.name} family; "
+                    f"a target of {target:g} can never be reached")
+
+
 def _parse_trigger(f, family):
     means = family.mean_observables()
     name = f.choice("observable", tuple(means))
     target = f.number("reaches")
-    m = means[name]
-    lo, hi = sorted(m.from_state_mean(np.array(family.state_range())))
-    if not lo < target < hi:
-        f.fail("reaches", f"{name} lies in ({lo:g}, {hi:g}) in the {family.name} family; "
-                          f"a target of {target:g} can never be reached")
+    _check_target(f, "reaches", family, name, target)
     max_duration = f.number("max_duration", Trigger.max_duration, low=0.0)
     f.done(["observable", "reaches", "max_duration"])
     return Trigger(name, target, max_duration)
@@ -377,7 +428,7 @@ def _parse_trigger(f, family):
 def _check_first_trigger(family, initial, steps, source):
     """A first-step trigger whose target lies beyond the hold's equilibrium, seen from a
     known initial mean, can never fire: say so before anything runs."""
-    first = steps[0]
+    first = expand(steps)[0][1]
     if not (isinstance(first, Hold) and first.until is not None):
         return
     if initial.state == "equilibrium":
@@ -390,7 +441,8 @@ def _check_first_trigger(family, initial, steps, source):
     obs = family.mean_observables()[first.until.observable]
     target = obs.to_state_mean(first.until.reaches)
     if (m0 < eq < target) or (m0 > eq > target):
-        raise SceneError(source, "protocol[0].until.reaches",
+        field = "until.reaches" if isinstance(steps[0], Hold) else "reaches"
+        raise SceneError(source, f"protocol[0].{field}",
                          f"{obs.name} starts at {obs.from_state_mean(m0):g} and relaxes to "
                          f"{obs.from_state_mean(eq):g} at {family.drive} = {first.drive:g}; "
                          f"it never reaches {first.until.reaches:g}")

@@ -13,7 +13,8 @@ import xarray as xr
 
 import glassgrain
 from glassgrain import cli
-from glassgrain.protocol import Hold, NowakCycle, Staircase, Trigger, compile
+from glassgrain.protocol import (AmplitudeJump, Hold, Kovacs, NowakCycle, Staircase, Trigger,
+                                 compile, expand)
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PROTOCOLS = sorted((ROOT / "protocols").glob("*.toml"))
@@ -82,7 +83,8 @@ def test_protocol_file_validates(path):
     assert scene.run.observables
     assert scene.output_path.endswith(".nc")
     sched = scene.schedule
-    assert sched.n_steps == len(scene.protocol)
+    assert sched.n_steps == len(expand(scene.protocol))
+    np.testing.assert_array_equal(np.unique(sched.entry), np.arange(len(scene.protocol)))
     assert np.all(sched.drive > 0)
     # a shipped scene's output path is its own file name, so runs do not collide
     assert pathlib.Path(scene.output_path).stem == path.stem
@@ -285,3 +287,42 @@ def test_scene_steps_compile_like_the_classes():
     assert s.n_segments == 41
     # the shipped output times are the ends of the 41 stairs
     np.testing.assert_allclose(np.cumsum(s.duration), scene.run.times)
+
+
+# -- experiment steps: sugar over holds and triggers ------------------------------------
+
+@pytest.mark.parametrize("prepare, target, then, duration",
+                         [(0.6, 0.6, 1.0, 1e6), (2.0, 0.55, 1.0, 10.0), (1.0, 0.7, 0.5, 3.0)])
+def test_amplitude_jump_is_a_triggered_hold_then_a_hold(prepare, target, then, duration):
+    step = AmplitudeJump(prepare, Trigger("density", target), then, duration)
+    s = compile([step])
+    np.testing.assert_array_equal(s.drive, [prepare, then])
+    assert np.isnan(s.duration[0]) and s.duration[1] == duration
+    assert s.trigger_observable == ("density", None)
+    assert s.trigger_target[0] == target
+    np.testing.assert_array_equal(s.step, [0, 1])
+    np.testing.assert_array_equal(s.entry, [0, 0])
+    assert s.where(1) == "protocol[0]"
+    assert s.descriptions[0].startswith("amplitude jump, prepare")
+
+
+@pytest.mark.parametrize("equilibrate", [None, 50.0])
+@pytest.mark.parametrize("T1, T2", [(1.2, 1.6), (0.5, 2.0), (2.0, 3.0)])
+def test_kovacs_expands_to_quench_until_target_then_memory(T1, T2, equilibrate):
+    step = Kovacs(T1, T2, "energy", 2.5, 1e3, T0=None if equilibrate is None else 3.0,
+                  equilibrate=equilibrate)
+    s = compile([Hold(1.0, duration=2.0), step])
+    pre = [] if equilibrate is None else [3.0]
+    np.testing.assert_array_equal(s.drive, [1.0, *pre, T1, T2])
+    assert s.trigger_observable[-2] == "energy" and s.trigger_target[-2] == 2.5
+    assert s.duration[-1] == 1e3
+    np.testing.assert_array_equal(s.entry, [0] + [1] * (len(pre) + 2))
+    assert s.where(s.n_segments - 1) == "protocol[1]"
+
+
+def test_kovacs_scene_targets_the_equilibrium_energy_at_T2():
+    text = (ROOT / "protocols" / "kovacs_glass.toml").read_text()
+    scene = glassgrain.loads_scene(text)
+    step = scene.protocol[0]
+    Tg = scene.family.Tg
+    assert step.target == pytest.approx(step.T2 * Tg / (step.T2 - Tg), rel=1e-15)

@@ -351,7 +351,7 @@ def _triggered_hold(sys_, family, schedule, k, t0, lr0, beta, observables, rtol,
     target = obs.to_state_mean(value)
     max_duration = schedule.trigger_max_duration[k]
     drive = schedule.drive[k]
-    where = f"protocol[{schedule.step[k]}].until"
+    where = f"{schedule.where(k)}.until"
     m = float(np.mean(sys_.x))
     rising = target > m
     eq = family.equilibrium_mean_state(drive)

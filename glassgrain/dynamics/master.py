@@ -428,7 +428,7 @@ def _initial_state(family, grid, initial_drive):
 
 def _trigger_where(schedule, k):
     """Scene field path of segment k's trigger, as the event kernel names it."""
-    return f"protocol[{schedule.step[k]}].until"
+    return f"{schedule.where(k)}.until"
 
 
 def _trigger_check(family, schedule, k, mean):
