@@ -51,6 +51,7 @@ class RunSpec:
     observables: tuple
     trigger_rtol: float
     accuracy: float
+    times_from_step: int = 0   # output times count from the start of this protocol step
 
 
 @dataclass(frozen=True)
@@ -449,7 +450,10 @@ def _check_first_trigger(family, initial, steps, source):
 
 
 def _spacing(raw, f, key, low=0.0):
-    """Times given as {log = [a, b, n]}, {linear = [a, b, n]} or {values = [...]}."""
+    """Times given as {log = [a, b, n]}, {linear = [a, b, n]} or {values = [...]}.
+
+    (``[run] times`` may also carry ``from_step = k``: the times then count from the start
+    of basic protocol step k, as listed in the output's ``step_description``.)"""
     where = f.where(key)
     g = _Fields(raw, where, f.source)
     given = [k for k in ("log", "linear", "values") if g.has(k)]
@@ -484,11 +488,23 @@ def _parse_run(f, family, schedule):
     seed = f.raw("seed", None)
     if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool) or seed < 0):
         f.fail("seed", f"must be a non-negative integer, got {seed!r}")
-    times = _spacing(f.raw("times"), f, "times")
+    raw_times = f.raw("times")
+    from_step = 0
+    if isinstance(raw_times, dict) and "from_step" in raw_times:
+        raw_times = dict(raw_times)
+        from_step = raw_times.pop("from_step")
+        if not isinstance(from_step, int) or isinstance(from_step, bool) or \
+                not 0 <= from_step < schedule.n_steps:
+            f.fail("times.from_step", f"must be the index of a protocol step, 0 to "
+                                      f"{schedule.n_steps - 1} (steps: "
+                                      f"{'; '.join(schedule.descriptions)}), got {from_step!r}")
+    times = _spacing(raw_times, f, "times")
     end = schedule.fixed_end()
-    if end is not None and times[-1] > end * (1 + 1e-12):
-        f.fail("times", f"the last output time {times[-1]:g} is after the protocol's end "
-                        f"{end:g}")
+    if end is not None:
+        start = float(schedule.duration[schedule.step < from_step].sum())
+        if start + times[-1] > end * (1 + 1e-12):
+            f.fail("times", f"the last output time {start + times[-1]:g} is after the "
+                            f"protocol's end {end:g}")
     trigger_rtol = f.number("trigger_rtol", 1e-3, low=0.0, high=0.1)
     accuracy = f.number("accuracy", 1e-6, low=0.0, high=0.1)
     raw_obs = f.raw("observables")
@@ -504,7 +520,7 @@ def _parse_run(f, family, schedule):
     f.done(["engine", "subsystems", "replicas", "seed", "times", "observables",
             "trigger_rtol", "accuracy"])
     return RunSpec(engine, subsystems, replicas, seed, times, tuple(requests), trigger_rtol,
-                   accuracy)
+                   accuracy, from_step)
 
 
 def _parse_observable(item, f, key, family):

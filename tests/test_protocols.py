@@ -145,17 +145,23 @@ def test_protocol_file_runs_master_as_shipped(path):
 @pytest.mark.parametrize("path", [p for p in PROTOCOLS if p.stem.startswith("josserand")],
                          ids=lambda p: p.stem)
 def test_josserand_trigger_switches_at_the_target(path):
-    """Before the switch the density is below the target 0.6 (the packing starts loose,
-    density 1 - 3/4); at the switch it has reached it."""
+    """The shipped Josserand scenes count time from the jump (times.from_step = 1): every
+    output is after the switch, at the replica's own switch time plus the output time,
+    and the first output (0.01 taps after the jump) still shows the target density,
+    reached from below (the packing starts loose, density 1 - 3/4)."""
     scene = glassgrain.load_scene(path)
     target = scene.protocol[0].until.reaches
-    ds = glassgrain.run(scene, engine="stochastic", subsystems=500, replicas=2)
-    rho = ds["density"].values
-    step = ds["step"].values
-    before = step == 0
-    assert np.any(before) and np.any(step == 1)
-    assert np.all(rho[before] < target + 0.01), rho[before].max()
-    assert np.all(np.isfinite(ds["step_start"].values))
+    assert scene.run.times_from_step == 1
+    ds = glassgrain.run(scene, engine="stochastic", subsystems=2000, replicas=2)
+    switch = ds["step_start"].values[:, 1]
+    assert np.all(np.isfinite(switch)) and np.all(switch > 0)
+    np.testing.assert_allclose(ds["time_absolute"].values - switch[:, None],
+                               np.broadcast_to(ds["time"].values, (2, ds.sizes["time"])),
+                               rtol=0, atol=1e-12 * switch.max())
+    assert np.all(ds["step"].values[:, 0] == 1)
+    rho0 = ds["density"].values[:, 0]
+    # within a few standard errors of the target (std of phi is about 0.2, N = 2000)
+    assert np.all(np.abs(rho0 - target) < 5 * 0.2 / np.sqrt(2000)), rho0
 
 
 @needs_master

@@ -179,8 +179,8 @@ class StochasticSolution:
     mean_state (R, J), hops (R, J) per subsystem, histogram (R, J, nb) fractions or None,
     correlation (R, W, L) or None, step_start (R, n_steps), end_time (R,), drive (R, J),
     step (R, J), switch_bracket (R, n_steps) width of the interval in which each triggered
-    switch was located (nan for untriggered steps). Entries past a replica's end are nan
-    (step -1).
+    switch was located (nan for untriggered steps), output_time (R, J) the absolute times
+    of the outputs. Entries past a replica's end are nan (step -1).
     """
 
     mean_state: np.ndarray
@@ -192,6 +192,7 @@ class StochasticSolution:
     drive: np.ndarray
     step: np.ndarray
     switch_bracket: np.ndarray
+    output_time: np.ndarray
 
 
 class _Replica:
@@ -244,14 +245,16 @@ class _Replica:
 
 def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
              initial_drive=None, hist_edges=None, corr_tw=None, corr_lags=None,
-             trigger_rtol=1e-3, batch=1 << 16, progress=None):
+             trigger_rtol=1e-3, batch=1 << 16, times_from_step=0, progress=None):
     """Run the stochastic engine: ``replicas`` systems of ``subsystems`` traps each.
 
     Parameters
     ----------
     family : trap.TrapFamily
     schedule : protocol.Schedule
-    times : (J,) sorted output times from the protocol start
+    times : (J,) sorted output times, measured from the start of protocol step
+        ``times_from_step`` (0: the protocol's start); each replica records them from its
+        own start of that step (after a triggered switch, replicas' starts differ)
     rng_for_replica : callable i -> numpy.random.Generator
         Replica i's generator (rng.py spawns it from the root SeedSequence), so any
         replica can be rebuilt alone.
@@ -266,20 +269,23 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
     -------
     StochasticSolution
     """
-    out_t = np.ascontiguousarray(times, dtype=float)
+    rel_t = np.ascontiguousarray(times, dtype=float)
+    first_seg = int(np.searchsorted(schedule.step, times_from_step))
     edges = np.empty(0) if hist_edges is None else np.ascontiguousarray(hist_edges, float)
     tw = np.empty(0) if corr_tw is None else np.ascontiguousarray(corr_tw, float)
     lags = np.empty(0) if corr_lags is None else np.ascontiguousarray(corr_lags, float)
     coef = np.array([family.rate_coefficients(d) for d in schedule.drive], dtype=float)
     lr0_all, beta_all = coef[:, 0].copy(), coef[:, 1].copy()
     observables = family.mean_observables()
-    J, S, K = out_t.size, schedule.n_steps, schedule.n_segments
+    S, K = schedule.n_steps, schedule.n_segments
 
     res = {name: [] for name in ("mean", "hops", "hist", "corr", "start", "end",
-                                 "bracket", "bounds")}
+                                 "bracket", "bounds", "out_t")}
     for rep in range(replicas):
+        # Output times are relative to the start of step ``times_from_step``; until it
+        # starts they are parked beyond every time (nothing is recorded).
         sys_ = _Replica(family, subsystems, rng_for_replica(rep), initial_drive, batch,
-                        out_t, edges, tw, lags)
+                        rel_t + (0.0 if first_seg == 0 else np.inf), edges, tw, lags)
         def report(time, rep=rep):
             if progress is not None:
                 progress(rep, time)
@@ -296,10 +302,14 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
                     k2 += 1
                 seg_t = t + np.concatenate([[0.0], np.cumsum(schedule.duration[k:k2])])
                 bounds[k:k2 + 1] = seg_t
+                if k <= first_seg < k2:
+                    sys_.out_t = rel_t + seg_t[first_seg - k]
                 sys_.advance(seg_t, lr0_all[k:k2], beta_all[k:k2], k2 == K, report)
                 t = float(seg_t[-1])
                 k = k2
             else:
+                if k == first_seg:
+                    sys_.out_t = rel_t + t
                 t, width = _triggered_hold(sys_, family, schedule, k, t, lr0_all[k],
                                            beta_all[k], observables, trigger_rtol,
                                            k == K - 1, report)
@@ -315,13 +325,15 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
         res["end"].append(t)
         res["bracket"].append(bracket)
         res["bounds"].append(bounds)
+        res["out_t"].append(sys_.out_t)
 
     end = np.array(res["end"])
-    past = out_t[None, :] > end[:, None]
+    out_t = np.array(res["out_t"])
+    past = out_t > end[:, None]
     mean = np.where(past, np.nan, np.array(res["mean"]))
     hops = np.where(past, np.nan, np.array(res["hops"]))
-    seg_at = np.array([np.clip(np.searchsorted(bd, out_t, side="right") - 1, 0, K - 1)
-                       for bd in res["bounds"]])
+    seg_at = np.array([np.clip(np.searchsorted(bd, ot, side="right") - 1, 0, K - 1)
+                       for bd, ot in zip(res["bounds"], out_t)])
     drive = np.where(past, np.nan, schedule.drive[seg_at])
     step = np.where(past, -1, schedule.step[seg_at])
     histogram = correlation = None
@@ -331,7 +343,8 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
         beyond = tw[None, :, None] + lags[None, None, :] > end[:, None, None]
         correlation = np.where(beyond, np.nan, np.array(res["corr"]))
     return StochasticSolution(mean, hops, histogram, correlation, np.array(res["start"]),
-                              end, drive, step, np.array(res["bracket"]))
+                              end, drive, step, np.array(res["bracket"]),
+                              np.where(np.isfinite(out_t), out_t, np.nan))
 
 
 def _triggered_hold(sys_, family, schedule, k, t0, lr0, beta, observables, rtol, last,

@@ -1,0 +1,1023 @@
+"""The discrete scalar q-model of granular stress (notes, "The Scalar Model I: Discrete
+version", eq. (liudiscret); the un-averaged response of "The Scalar Model II").
+
+Only the vertical weight w = sigma_zz of each grain is kept, and vertical force balance
+reads, for a grain at column i of row (depth) j,
+
+    w(i, j) = w0 + sum_{a -> (i, j)} q_{a -> (i, j)} w(a),                (liudiscret)
+
+the sum running over the N upper neighbours a of (i, j) and q_{a -> b} being the fraction
+of its weight that grain a passes to its lower neighbour b; every grain's N fractions sum
+to one (equilibrium). The q's of different grains are independent, drawn from a
+*transmission law* (:class:`Flat`, :class:`Dirichlet`, :class:`Takayasu`,
+:class:`Truncated`, :class:`Power`).
+
+Lattices (width periodic, depth j = 1..H rows, j increasing downwards)
+--------------------------------------------------------------------------
+* ``dimension=1, neighbours=2``: the lattice of the notes. Grain (i, j) sends q_- to
+  (i-1, j+1) and q_+ = 1 - q_- to (i+1, j+1), so that
+  w(i, j) = w0 + q_+(i-1, j-1) w(i-1, j-1) + q_-(i+1, j-1) w(i+1, j-1). Parity: the sites
+  with i + j even and those with i + j odd never exchange weight, so for an even width
+  the model is two independent, interleaved copies (a point response lives on one of
+  them; the weight correlation at odd separation is exactly zero on average). An odd
+  width couples the two copies through the periodic seam.
+* ``dimension=1, neighbours=3``: grain (i, j) sends to (i-1, i, i+1) of row j + 1.
+* ``dimension=2, neighbours=4``: a width x width square lattice per row; grain (x, y, j)
+  sends to the four *nearest* sites (x-1, y), (x+1, y), (x, y-1), (x, y+1) of row j + 1
+  (chosen over the four diagonal sites, which would split the lattice into four
+  independent copies instead of two: here x + y + j has a fixed parity along every
+  path). Displacements in 2+1 are two-component; centroid_var sums both components.
+
+The weights of row 1 are w0 (nothing above). The q's of the grains of row j are used to
+go from row j to row j + 1; a virtual surface row j = 0 carries no weight, but has q's
+of its own, so that a point overload placed at depth0 = 0 is spread by one random step
+before it reaches row 1 (the notes' delta w(x, t) / delta rho(0, 0) with t = depth).
+
+Randomness follows SPEC 7 (DESIGN.md): sample s draws all its q's from
+``glassgrain.rng.child_generator(root, s)``, in row blocks of a size fixed by the lattice
+(never by the number of samples or workers), so any sample can be rebuilt alone.
+
+Implementation: the public :class:`QModel` validates and drives; a private numba kernel
+(:func:`_advance`) propagates weights (and the response to a point overload, with the
+same q's: w is linear in the loads) over a block of rows with O(width) state, and
+accumulates the requested observables. The q's are drawn in NumPy batches per row block
+(DESIGN.md: batch the draws): for N = 2 a law hands the kernel only q_- and the kernel
+uses 1 - q_- for the other leg, which halves the memory traffic. A plain NumPy
+row-by-row reference lives in tests/test_qmodel.py.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .. import rng as rng_mod
+
+__all__ = ["Law", "Flat", "Dirichlet", "Takayasu", "Truncated", "Power", "make_law",
+           "QModel", "OBSERVABLES"]
+
+
+# -- transmission laws ---------------------------------------------------------------------
+
+def _check_N(N):
+    if not (isinstance(N, (int, np.integer)) and not isinstance(N, bool) and N >= 2):
+        raise ValueError(f"N must be an int >= 2, got {N!r}")
+    return int(N)
+
+
+def _check_n(n):
+    if not (isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 0):
+        raise ValueError(f"n must be a non-negative int, got {n!r}")
+    return int(n)
+
+
+def _complete(free, N):
+    """Full (n, N) q's from the kernel's draw: (n, N) already, or (n, N - 1) with the
+    last component implicit (1 - the sum of the others)."""
+    if free.shape[1] == N:
+        return free
+    out = np.empty((free.shape[0], N))
+    out[:, :N - 1] = free
+    out[:, N - 1] = 1.0 - free.sum(axis=1)
+    return out
+
+
+def _flat_simplex(rng, n, N):
+    """(n, N) points uniform on the simplex: normalised unit exponentials (Dirichlet(1))."""
+    e = rng.standard_exponential((n, N))
+    e /= e.sum(axis=1, keepdims=True)
+    return e
+
+
+def _cap_fraction(M, c):
+    """Fraction A_M(c) of the flat simplex {q_1..q_M >= 0, sum = 1} with every q <= c.
+
+    Inclusion-exclusion over the components that exceed c:
+    A_M(c) = sum_k (-1)^k C(M, k) (1 - k c)_+^(M - 1); A_1(c) = [c >= 1].
+    Vectorised over c.
+    """
+    c = np.asarray(c, dtype=float)
+    if M == 1:
+        return (c >= 1.0).astype(float)
+    out = np.zeros_like(c)
+    for k in range(M + 1):
+        out += (-1) ** k * math.comb(M, k) * np.maximum(0.0, 1.0 - k * c) ** (M - 1)
+    return np.clip(out, 0.0, 1.0)
+
+
+class Law:
+    """Base of the transmission laws: the distribution of one grain's N fractions q.
+
+    Subclasses implement ``_draw(rng, n, N)``, returning the q's as an (n, N) array or,
+    for N = 2, as an (n, 1) array of q_1 alone (q_2 = 1 - q_1), which is what the kernel
+    consumes. :meth:`sample` always returns the full (n, N) array from the same draws.
+    """
+
+    name = "law"
+
+    def sample(self, rng, n, N):
+        """``n`` independent grains' fractions, an (n, N) float64 array, rows summing to 1.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+        n : int
+            Number of grains.
+        N : int
+            Number of lower neighbours (fractions per grain), N >= 2.
+        """
+        N = _check_N(N)
+        n = _check_n(n)
+        self.check_neighbours(N)
+        return _complete(self._draw(rng, n, N), N)
+
+    def check_neighbours(self, N):
+        """Raise ValueError if the law cannot be used with N neighbours."""
+
+    def density(self, q, N=2):
+        """Density of one component q_1 of the fractions (the marginal law)."""
+        raise NotImplementedError(f"the {self.name} law has no density")
+
+    def _draw(self, rng, n, N):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def params(self):
+        """The law's parameters as a dict (for output attributes)."""
+        return {k: getattr(self, k) for k in getattr(self, "__dataclass_fields__", {})}
+
+
+@dataclass(frozen=True)
+class Flat(Law):
+    """Edwards' flat measure on the blocked states: P({q}) = delta(sum q - 1) / Z, the
+    uniform law on the simplex = Dirichlet(1, ..., 1) (notes, "Definition and
+    motivation"). One component has density (N - 1)(1 - q)^(N - 2) (uniform for N = 2).
+    At large depth w / <w> is Gamma(N) distributed (eq. (exptail) for N = 2).
+    """
+
+    name = "flat"
+
+    def _draw(self, rng, n, N):
+        if N == 2:
+            return rng.random((n, 1))
+        return _flat_simplex(rng, n, N)
+
+    def density(self, q, N=2):
+        q = np.asarray(q, dtype=float)
+        N = _check_N(N)
+        return np.where((q >= 0) & (q <= 1), (N - 1) * np.clip(1.0 - q, 0, 1) ** (N - 2),
+                        0.0)
+
+
+def _dirichlet(rng, alpha, n, N):
+    """Dirichlet(alpha, ..., alpha) rows; the (n, 1) first component alone when N = 2.
+
+    For alpha < 1, Gamma(alpha) variates underflow to 0 (all of a row's, for small alpha),
+    so they are built in logs: G = G' U^(1/alpha) with G' ~ Gamma(alpha + 1) and U
+    uniform, then normalised with the log-sum-exp shift.
+    """
+    if alpha >= 1.0:
+        g = rng.standard_gamma(alpha, (n, N))
+        if N == 2:
+            return g[:, :1] / (g[:, 0:1] + g[:, 1:2])
+        g /= g.sum(axis=1, keepdims=True)
+        return g
+    lg = np.log(rng.standard_gamma(alpha + 1.0, (n, N)))
+    lg += np.log(rng.random((n, N))) / alpha
+    lg -= lg.max(axis=1, keepdims=True)
+    if N == 2:
+        return 1.0 / (1.0 + np.exp(lg[:, 1:2] - lg[:, 0:1]))
+    e = np.exp(lg)
+    e /= e.sum(axis=1, keepdims=True)
+    return e
+
+
+def _beta_pdf(q, a, b):
+    from scipy import stats
+    return stats.beta.pdf(q, a, b)
+
+
+@dataclass(frozen=True)
+class Dirichlet(Law):
+    """Symmetric Dirichlet(alpha, ..., alpha) fractions; alpha = 1 is :class:`Flat`.
+    One component is Beta(alpha, (N - 1) alpha) distributed.
+
+    Parameters
+    ----------
+    alpha : float
+        Concentration, > 0: alpha -> infinity is the ordered pile q = 1/N, alpha -> 0
+        approaches the Takayasu law.
+    """
+
+    alpha: float = 1.0
+    name = "dirichlet"
+
+    def __post_init__(self):
+        if not (isinstance(self.alpha, (int, float, np.integer, np.floating))
+                and not isinstance(self.alpha, bool)
+                and math.isfinite(self.alpha) and self.alpha > 0):
+            raise ValueError(f"alpha must be a finite number > 0, got {self.alpha!r}")
+
+    def _draw(self, rng, n, N):
+        return _dirichlet(rng, float(self.alpha), n, N)
+
+    def density(self, q, N=2):
+        N = _check_N(N)
+        return _beta_pdf(q, self.alpha, (N - 1) * self.alpha)
+
+
+@dataclass(frozen=True)
+class Power(Law):
+    """Fractions with rho(q) ∝ q^(gamma - 1) near q = 0 (notes, after eq. (exptail): then
+    P*(w) ~ w^(-a) at small w with a = 1 - N gamma). Realised as Dirichlet(gamma), whose
+    marginal Beta(gamma, (N - 1) gamma) has exactly this behaviour at small q (and is
+    regular, ∝ (1 - q)^((N - 1) gamma - 1), near q = 1).
+
+    Parameters
+    ----------
+    gamma : float
+        Exponent, > 0.
+    """
+
+    gamma: float = 1.0
+    name = "power"
+
+    def __post_init__(self):
+        if not (isinstance(self.gamma, (int, float, np.integer, np.floating))
+                and not isinstance(self.gamma, bool)
+                and math.isfinite(self.gamma) and self.gamma > 0):
+            raise ValueError(f"gamma must be a finite number > 0, got {self.gamma!r}")
+
+    def _draw(self, rng, n, N):
+        return _dirichlet(rng, float(self.gamma), n, N)
+
+    def density(self, q, N=2):
+        N = _check_N(N)
+        return _beta_pdf(q, self.gamma, (N - 1) * self.gamma)
+
+
+@dataclass(frozen=True)
+class Takayasu(Law):
+    """The critical case (notes, "The `critical' case"): each grain passes all its weight
+    to one lower neighbour chosen uniformly (q = 1 for it, 0 for the others). Rivers
+    coalescing on a directed lattice; P*(w) ~ w^-(1 + mu), mu = 1/3 in 1+1. No density:
+    one component is 1 with probability 1/N, else 0.
+    """
+
+    name = "takayasu"
+
+    def _draw(self, rng, n, N):
+        k = rng.integers(0, N, n)
+        if N == 2:
+            return (k == 0).astype(float)[:, None]
+        out = np.zeros((n, N))
+        out[np.arange(n), k] = 1.0
+        return out
+
+
+@dataclass(frozen=True)
+class Truncated(Law):
+    """The flat law conditioned on every q <= q_max (notes, "Stress distribution and the
+    exponential tail": then log P*(w) ∝ -w^beta, beta = log N / log(q_max N) > 1).
+
+    Exact sampling. With c = q_max and r_i = c - q_i, the allowed region is
+    {r_i >= 0, sum r = N c - 1, r_i <= c}: the simplex scaled by (N c - 1), capped at c.
+    * c >= 1: no constraint, the flat law.
+    * c <= 1/(N - 1) (all of (1/2, 1] for N = 2): the cap r_i <= c is implied, so
+      q = c - (N c - 1) p with p flat on the simplex: exact, no rejection. This covers
+      q_max near 1/N, where rejection from the flat law would accept a fraction
+      A_N(c) -> 0 (about 3 (N c - 1)^2 ... e.g. 4 % at N = 3, c = 0.4).
+    * otherwise rejection, from the flat law (acceptance A_N(c)) when c >= 2/N, else from
+      the reflected form (acceptance A_N(c) / (N c - 1)^(N - 1)); the better of the two is
+      taken, so the acceptance never falls below its value at c = 2/N, which is 2/3 for
+      N = 3 and 1/2 for N = 4 (A_N is :func:`_cap_fraction`). :meth:`acceptance` reports it.
+
+    Parameters
+    ----------
+    q_max : float
+        Largest fraction, in (1/N, 1] (N is checked when the law is used).
+    """
+
+    q_max: float = 1.0
+    name = "truncated"
+
+    def __post_init__(self):
+        if not (isinstance(self.q_max, (int, float, np.integer, np.floating))
+                and not isinstance(self.q_max, bool)
+                and math.isfinite(self.q_max) and 0 < self.q_max <= 1):
+            raise ValueError(f"q_max must be in (1/N, 1], got {self.q_max!r}")
+
+    def check_neighbours(self, N):
+        if not self.q_max > 1.0 / N:
+            raise ValueError(f"q_max must be in (1/N, 1] = (1/{N}, 1] for N = {N} "
+                             f"neighbours, got {self.q_max!r}")
+
+    def acceptance(self, N):
+        """Acceptance rate of the sampler for N neighbours (1 when exact)."""
+        N = _check_N(N)
+        self.check_neighbours(N)
+        c = float(self.q_max)
+        if c >= 1.0 or c <= 1.0 / (N - 1):
+            return 1.0
+        a = float(_cap_fraction(N, c))
+        return a if c >= 2.0 / N else a / (N * c - 1.0) ** (N - 1)
+
+    def _draw(self, rng, n, N):
+        c = float(self.q_max)
+        if c >= 1.0:
+            return Flat()._draw(rng, n, N)
+        if N == 2:
+            return (1.0 - c) + (2.0 * c - 1.0) * rng.random((n, 1))
+        s = N * c - 1.0
+        if c <= 1.0 / (N - 1):
+            return c - s * _flat_simplex(rng, n, N)
+        reflected = c < 2.0 / N
+        acc = self.acceptance(N)
+        out = np.empty((n, N))
+        filled = 0
+        while filled < n:
+            m = int((n - filled) / acc * 1.05) + 16
+            p = _flat_simplex(rng, m, N)
+            q = c - s * p if reflected else p
+            q = q[np.all((q >= 0.0) & (q <= c), axis=1)]
+            take = min(n - filled, q.shape[0])
+            out[filled:filled + take] = q[:take]
+            filled += take
+        return out
+
+    def density(self, q, N=2):
+        """Marginal density of one component: the flat marginal (N-1)(1-q)^(N-2) times
+        the chance A_{N-1}(c / (1 - q)) that the other N - 1 (a flat simplex of total
+        1 - q) all stay below c, over A_N(c); zero outside [0, c]."""
+        N = _check_N(N)
+        self.check_neighbours(N)
+        c = float(self.q_max)
+        q = np.asarray(q, dtype=float)
+        inside = (q >= 0) & (q <= c)
+        qq = np.where(inside, q, 0.0)
+        rest = np.where(qq < 1.0, c / np.maximum(1.0 - qq, 1e-300), np.inf)
+        f = (N - 1) * (1.0 - qq) ** (N - 2) * _cap_fraction(N - 1, rest) \
+            / _cap_fraction(N, c)
+        return np.where(inside, f, 0.0)
+
+
+_LAWS = {"flat": Flat, "dirichlet": Dirichlet, "takayasu": Takayasu,
+         "truncated": Truncated, "power": Power}
+
+
+def make_law(name, **params):
+    """A transmission law by name: "flat", "dirichlet" (alpha), "takayasu",
+    "truncated" (q_max) or "power" (gamma)."""
+    if name not in _LAWS:
+        raise ValueError(f"name must be one of {', '.join(map(repr, _LAWS))}, got {name!r}")
+    cls = _LAWS[name]
+    allowed = tuple(cls.__dataclass_fields__)
+    for k in params:
+        if k not in allowed:
+            raise ValueError(f"{k} is not a parameter of the {name} law (allowed: "
+                             f"{', '.join(allowed) or 'none'})")
+    return cls(**params)
+
+
+# -- lattice ---------------------------------------------------------------------------------
+
+def _targets(dimension, neighbours, width):
+    """(sites, N) int64: the lower neighbours each site sends its fractions to, in law
+    component order. 1+1, N = 2: (i-1, i+1), i.e. q_- then q_+; N = 3: (i-1, i, i+1);
+    2+1: sites s = x * width + y, to (x-1, y), (x+1, y), (x, y-1), (x, y+1)."""
+    W = width
+    if dimension == 1:
+        i = np.arange(W)
+        shifts = (-1, 1) if neighbours == 2 else (-1, 0, 1)
+        return np.stack([(i + d) % W for d in shifts], axis=1).astype(np.int64)
+    x, y = np.meshgrid(np.arange(W), np.arange(W), indexing="ij")
+    x, y = x.ravel(), y.ravel()
+    cols = [((x - 1) % W) * W + y, ((x + 1) % W) * W + y,
+            x * W + (y - 1) % W, x * W + (y + 1) % W]
+    return np.stack(cols, axis=1).astype(np.int64)
+
+
+def _displacements(dimension, width, x0):
+    """(sites, dimension): minimum-image displacement of each site from the overload
+    column x0 (and row x0 in 2+1), each component in (-width/2, width/2]."""
+    W = width
+    d = (np.arange(W) - x0 + (W - 1) // 2) % W - (W - 1) // 2
+    if dimension == 1:
+        return d[:, None].astype(float)
+    dx, dy = np.meshgrid(d, d, indexing="ij")
+    return np.stack([dx.ravel(), dy.ravel()], axis=1).astype(float)
+
+
+# -- kernel ----------------------------------------------------------------------------------
+
+@numba.njit(cache=True)
+def _advance(q, r0, tgt, w0, ws, resp_on, depth0, gs, x0site, force,
+             want_mean, mean_acc, orders, mom_acc,
+             hist_slot, hist, hist_lo, hist_inv, hist_log, hist_mask,
+             snap_slot, snaps, field,
+             want_rstat, resp_sum, resp_sq, resp_keep,
+             want_cent, want_y2, disp, cent_acc, y2_acc):
+    """Propagate rows r0 .. r0 + q.shape[0] - 1 to the next row, eq. (liudiscret).
+
+    Row R's grains (fractions q[R - r0], shape (sites, K)) send their weights
+    ws[R % 2] to row R + 1, which becomes ws[(R + 1) % 2] = w0 + the transmitted
+    weight. With K = N - 1 the last fraction is 1 - the sum of the others. Row 0 is the
+    virtual surface (zero weight). The response gs to a point overload ``force`` at
+    site ``x0site`` of row ``depth0`` is propagated with the same fractions and no
+    source (w is linear in the loads). Then the observables of depth d = R + 1 are
+    accumulated (array index d - 1):
+
+    * mean_acc[d-1] += sum w; mom_acc[d-1, o] += sum w^orders[o];
+    * hist_slot[d-1] >= 0: histogram of u = w / (d w0) over the sites with
+      hist_mask, linear or logarithmic bins from hist_lo with hist_inv bins per unit
+      (of u or log u); column 0 counts u below the range, the last column above;
+    * snap_slot[d-1] >= 0: the row copied to snaps[slot]; field.shape[0] > 0: to field;
+    * response (d >= depth0): its sum and square (want_rstat), a copy (resp_keep), the
+      squared centroid displacement sum_c (sum_s g disp[s, c] / sum g)^2 and the
+      participation ratio sum g^2 / (sum g)^2 of this sample.
+
+    No Python objects; all sizes come from the arrays.
+    """
+    nb = q.shape[0]
+    S = q.shape[1]
+    K = q.shape[2]
+    N = tgt.shape[1]
+    implicit = K < N
+    bins = hist.shape[1] - 2
+    no = orders.shape[0]
+    D = disp.shape[1]
+    for r in range(nb):
+        R = r0 + r
+        d = R + 1
+        a = ws[R % 2]
+        b = ws[(R + 1) % 2]
+        for s in range(S):
+            b[s] = w0
+        if R > 0:
+            if N == 2 and implicit:
+                for s in range(S):
+                    x = q[r, s, 0] * a[s]
+                    b[tgt[s, 0]] += x
+                    b[tgt[s, 1]] += a[s] - x
+            else:
+                for s in range(S):
+                    ww = a[s]
+                    acc = 0.0
+                    for k in range(K):
+                        qq = q[r, s, k]
+                        b[tgt[s, k]] += qq * ww
+                        acc += qq
+                    if implicit:
+                        b[tgt[s, N - 1]] += (1.0 - acc) * ww
+        g_live = False
+        if resp_on:
+            ga = gs[R % 2]
+            gb = gs[(R + 1) % 2]
+            if R >= depth0:
+                for s in range(S):
+                    gb[s] = 0.0
+                for s in range(S):
+                    gg = ga[s]
+                    if gg != 0.0:
+                        if implicit:
+                            acc = 0.0
+                            for k in range(K):
+                                qq = q[r, s, k]
+                                gb[tgt[s, k]] += qq * gg
+                                acc += qq
+                            gb[tgt[s, N - 1]] += (1.0 - acc) * gg
+                        else:
+                            for k in range(K):
+                                gb[tgt[s, k]] += q[r, s, k] * gg
+                g_live = True
+            elif d == depth0:
+                for s in range(S):
+                    gb[s] = 0.0
+                gb[x0site] = force
+                g_live = True
+        # observables of depth d
+        if want_mean:
+            tot = 0.0
+            for s in range(S):
+                tot += b[s]
+            mean_acc[d - 1] += tot
+        for o in range(no):
+            p = orders[o]
+            ip = int(p)
+            tot = 0.0
+            if ip == p and 0 <= ip <= 8:
+                for s in range(S):
+                    x = 1.0
+                    for _ in range(ip):
+                        x *= b[s]
+                    tot += x
+            else:
+                for s in range(S):
+                    tot += b[s] ** p
+            mom_acc[d - 1, o] += tot
+        slot = hist_slot[d - 1]
+        if slot >= 0:
+            inv_mean = 1.0 / (d * w0)
+            for s in range(S):
+                if hist_mask[s]:
+                    u = b[s] * inv_mean
+                    if hist_log:
+                        x = (math.log(u) - hist_lo) * hist_inv
+                    else:
+                        x = (u - hist_lo) * hist_inv
+                    if x < 0.0:
+                        hist[slot, 0] += 1
+                    elif x >= bins:
+                        hist[slot, bins + 1] += 1
+                    else:
+                        hist[slot, int(x) + 1] += 1
+        slot = snap_slot[d - 1]
+        if slot >= 0:
+            for s in range(S):
+                snaps[slot, s] = b[s]
+        if field.shape[0] > 0:
+            for s in range(S):
+                field[d - 1, s] = b[s]
+        if g_live:
+            gb = gs[(R + 1) % 2]
+            if want_rstat:
+                for s in range(S):
+                    resp_sum[d - 1, s] += gb[s]
+                    resp_sq[d - 1, s] += gb[s] * gb[s]
+            if resp_keep.shape[0] > 0:
+                for s in range(S):
+                    resp_keep[d - 1, s] = gb[s]
+            if want_cent or want_y2:
+                tot = 0.0
+                sq = 0.0
+                m1 = np.zeros(D)
+                for s in range(S):
+                    gg = gb[s]
+                    if gg != 0.0:
+                        tot += gg
+                        sq += gg * gg
+                        for c in range(D):
+                            m1[c] += gg * disp[s, c]
+                if want_cent:
+                    c2 = 0.0
+                    for c in range(D):
+                        c2 += (m1[c] / tot) ** 2
+                    cent_acc[d - 1] += c2
+                if want_y2:
+                    y2_acc[d - 1] += sq / (tot * tot)
+
+
+# -- observables -----------------------------------------------------------------------------
+
+#: observable name -> allowed options with their defaults (None: required or computed)
+OBSERVABLES = {
+    "weight_pdf": {"depths": None, "bins": 100, "range": (0.0, 5.0), "spacing": "linear",
+                   "stride": 1},
+    "weight_mean": {},
+    "weight_moment": {"orders": (2.0,)},
+    "response_mean": {"x0": None, "depth0": 0, "force": 1.0},
+    "response_sample": {"count": 1, "x0": None, "depth0": 0, "force": 1.0},
+    "centroid_var": {"x0": None, "depth0": 0, "force": 1.0},
+    "participation": {"x0": None, "depth0": 0, "force": 1.0},
+    "weight_correlation": {"depths": None},
+    "weights": {"count": 1},
+}
+_RESPONSE = ("response_mean", "response_sample", "centroid_var", "participation")
+_OVERLOAD = ("x0", "depth0", "force")
+
+
+def _is_int(v):
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def _is_num(v):
+    return (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+            and math.isfinite(v))
+
+
+def _depth_list(opt, obs, v, H):
+    if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
+        v = [v]
+    try:
+        vals = list(v)
+    except TypeError:
+        raise ValueError(f"{opt} ({obs}) must be a list of depths in 1..{H}, got {v!r}")
+    if not vals or not all(_is_int(x) and 1 <= x <= H for x in vals):
+        raise ValueError(f"{opt} ({obs}) must be a non-empty list of depths in 1..{H}, "
+                         f"got {v!r}")
+    if len(set(int(x) for x in vals)) != len(vals):
+        raise ValueError(f"{opt} ({obs}) must not repeat a depth, got {v!r}")
+    return [int(x) for x in vals]
+
+
+def _attrs(long_name, **extra):
+    a = {"long_name": long_name, "units": "1"}
+    a.update(extra)
+    return a
+
+
+class QModel:
+    """The scalar q-model, compute-object style (configure, :meth:`compute`, read
+    :attr:`variables` / :attr:`coords`).
+
+    Parameters
+    ----------
+    dimension : int
+        Spatial dimensions below the vertical: 1 (1+1) or 2 (2+1).
+    neighbours : int
+        Lower neighbours N per grain: 2 or 3 in 1+1, 4 in 2+1 (see the module docstring
+        for the lattices and their parity structure).
+    law : Law
+        Transmission law of each grain's N fractions (default :class:`Flat`).
+    w0 : float
+        Weight of one grain, > 0.
+    width : int
+        Columns (periodic); in 2+1 each row is width x width.
+    depth : int
+        Rows H; depths run 1..H.
+
+    Examples
+    --------
+    >>> m = QModel(width=64, depth=64).compute(10, rng=1, observables={"weight_mean": {}})
+    >>> m.variables["weight_mean"][1][-1]   # = depth * w0
+    64.0
+    """
+
+    def __init__(self, dimension=1, neighbours=2, law=None, w0=1.0, width=256, depth=256):
+        if not (_is_int(dimension) and dimension in (1, 2)):
+            raise ValueError(f"dimension must be 1 or 2, got {dimension!r}")
+        allowed = (2, 3) if dimension == 1 else (4,)
+        if not (_is_int(neighbours) and neighbours in allowed):
+            raise ValueError(f"neighbours must be one of {allowed} for dimension "
+                             f"{dimension}, got {neighbours!r}")
+        law = Flat() if law is None else law
+        if not isinstance(law, Law):
+            raise ValueError(f"law must be a Law (Flat(), Dirichlet(alpha), ... or "
+                             f"make_law(name, ...)), got {law!r}")
+        law.check_neighbours(int(neighbours))
+        if not (_is_num(w0) and w0 > 0):
+            raise ValueError(f"w0 must be a finite number > 0, got {w0!r}")
+        if not (_is_int(width) and width > 0):
+            raise ValueError(f"width must be a positive int, got {width!r}")
+        if not (_is_int(depth) and depth > 0):
+            raise ValueError(f"depth must be a positive int, got {depth!r}")
+        self.dimension = int(dimension)
+        self.neighbours = int(neighbours)
+        self.law = law
+        self.w0 = float(w0)
+        self.width = int(width)
+        self.depth = int(depth)
+        self.sites = self.width ** self.dimension
+        self.variables = {}
+        self.coords = {}
+        self.attrs = {}
+
+    def __repr__(self):
+        return (f"QModel(dimension={self.dimension}, neighbours={self.neighbours}, "
+                f"law={self.law!r}, w0={self.w0!r}, width={self.width}, "
+                f"depth={self.depth})")
+
+    # rows of q's drawn per NumPy batch: a function of the lattice only (SPEC 7: the
+    # stream of a sample must not depend on anything else), about 2 MB of q's.
+    @property
+    def block_rows(self):
+        return max(1, min(self.depth, (1 << 18) // (self.sites * self.neighbours)))
+
+    # -- options ---------------------------------------------------------------------------
+
+    def _parse(self, observables):
+        if not isinstance(observables, dict) or not observables:
+            raise ValueError(f"observables must be a non-empty dict name -> options, got "
+                             f"{observables!r}")
+        H, W = self.depth, self.width
+        out = {}
+        overload = {}
+        for name, opts in observables.items():
+            if name not in OBSERVABLES:
+                raise ValueError(f"{name} is not an observable (allowed: "
+                                 f"{', '.join(OBSERVABLES)})")
+            opts = {} if opts is None else opts
+            if not isinstance(opts, dict):
+                raise ValueError(f"{name} options must be a dict, got {opts!r}")
+            spec = OBSERVABLES[name]
+            for k in opts:
+                if k not in spec:
+                    raise ValueError(f"{k} is not an option of {name} (allowed: "
+                                     f"{', '.join(spec) or 'none'})")
+            o = dict(spec)
+            o.update(opts)
+            if name == "weight_pdf":
+                if "depths" not in opts:
+                    raise ValueError("depths (weight_pdf) is required: a list of depths "
+                                     f"in 1..{H}")
+                o["depths"] = _depth_list("depths", name, o["depths"], H)
+                if not (_is_int(o["bins"]) and o["bins"] > 0):
+                    raise ValueError(f"bins (weight_pdf) must be a positive int, got "
+                                     f"{o['bins']!r}")
+                if o["spacing"] not in ("linear", "log"):
+                    raise ValueError(f"spacing (weight_pdf) must be 'linear' or 'log', got "
+                                     f"{o['spacing']!r}")
+                rg = o["range"]
+                try:
+                    lo, hi = (float(x) for x in rg)
+                except (TypeError, ValueError):
+                    raise ValueError(f"range (weight_pdf) must be [lo, hi], got {rg!r}")
+                if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo
+                        and (o["spacing"] == "linear" or lo > 0)):
+                    raise ValueError(f"range (weight_pdf) must be finite with lo < hi "
+                                     f"(lo > 0 for log spacing), got {rg!r}")
+                o["range"] = (lo, hi)
+                if not (_is_int(o["stride"]) and 1 <= o["stride"] <= W):
+                    raise ValueError(f"stride (weight_pdf) must be an int in 1..{W}, got "
+                                     f"{o['stride']!r}")
+            elif name == "weight_moment":
+                ords = o["orders"]
+                ords = [ords] if _is_num(ords) else ords
+                try:
+                    ords = list(ords)
+                except TypeError:
+                    raise ValueError(f"orders (weight_moment) must be a list of numbers, "
+                                     f"got {o['orders']!r}")
+                if not ords or not all(_is_num(x) for x in ords):
+                    raise ValueError(f"orders (weight_moment) must be a non-empty list of "
+                                     f"finite numbers, got {o['orders']!r}")
+                o["orders"] = [float(x) for x in ords]
+            elif name == "weight_correlation":
+                if "depths" not in opts:
+                    raise ValueError("depths (weight_correlation) is required: a list of "
+                                     f"depths in 1..{H}")
+                o["depths"] = _depth_list("depths", name, o["depths"], H)
+            if "count" in spec:
+                if not (_is_int(o["count"]) and o["count"] > 0):
+                    raise ValueError(f"count ({name}) must be a positive int, got "
+                                     f"{o['count']!r}")
+            if name in _RESPONSE:
+                for k in _OVERLOAD:
+                    if k in opts:
+                        if k in overload and overload[k][0] != opts[k]:
+                            raise ValueError(f"{k} ({name}) = {opts[k]!r} differs from "
+                                             f"{k} ({overload[k][1]}) = {overload[k][0]!r}: "
+                                             f"one overload per compute")
+                        overload[k] = (opts[k], name)
+            out[name] = o
+        if "weights" in out and "response_sample" in out \
+                and out["weights"]["count"] != out["response_sample"]["count"]:
+            raise ValueError("count (weights) must equal count (response_sample): they "
+                             "share the sample dimension")
+        if any(n in out for n in _RESPONSE):
+            x0 = overload.get("x0", (W // 2,))[0]
+            depth0 = overload.get("depth0", (0,))[0]
+            force = overload.get("force", (1.0,))[0]
+            if not (_is_int(x0) and 0 <= x0 < W):
+                raise ValueError(f"x0 must be an int in 0..{W - 1}, got {x0!r}")
+            if not (_is_int(depth0) and 0 <= depth0 < H):
+                raise ValueError(f"depth0 must be an int in 0..{H - 1}, got {depth0!r}")
+            if not (_is_num(force)):
+                raise ValueError(f"force must be a finite number, got {force!r}")
+            out["_overload"] = (int(x0), int(depth0), float(force))
+        return out
+
+    # -- compute ---------------------------------------------------------------------------
+
+    def compute(self, samples, rng=None, observables=None, progress=None):
+        """Run ``samples`` independent disorder realisations and accumulate the
+        requested observables.
+
+        Parameters
+        ----------
+        samples : int
+            Number of realisations (independent q fields), > 0.
+        rng : None, int, SeedSequence or Generator
+            Anything :func:`glassgrain.rng.root_sequence` accepts; sample s draws from
+            ``child_generator(root, s)``.
+        observables : dict
+            name -> options dict (see :data:`OBSERVABLES`):
+
+            * ``weight_pdf`` {depths, bins=100, range=[0, 5], spacing="linear"|"log",
+              stride=1}: density of u = w / <w> (<w> = depth w0 exactly) over samples and
+              the sites whose coordinates are multiples of ``stride`` (stride > 1 keeps
+              well-separated, nearly independent sites). Variables weight_pdf(pdf_depth,
+              w_bin) and weight_pdf_below / weight_pdf_above(pdf_depth), the fractions of
+              u outside the range; coords w_bin (centres), w_bin_bounds (w_bin, nv).
+            * ``weight_mean``: weight_mean(depth), all depths 1..H.
+            * ``weight_moment`` {orders=[2]}: weight_moment(depth, order) = <w^n>.
+            * ``response_mean`` {x0=width//2, depth0=0, force=1}: disorder average of the
+              extra weight delta w(depth, x) from a point overload ``force`` on the grain
+              at column x0 (x0, x0 in 2+1) of row depth0 (0: the surface, spread by one
+              step before row 1); also response_var(depth, x), its sample-to-sample
+              variance (the response is not self-averaging). Zero above depth0.
+            * ``response_sample`` {count=1}: response_sample(sample, depth, x) of the
+              first ``count`` samples.
+            * ``centroid_var``: <[x]^2>(depth), [x] = sum_x x G(x) / sum_x G(x) of one
+              sample's response G (minimum-image displacement from x0; meaningful while
+              the light cone depth - depth0 <= width / 2); NaN above depth0.
+            * ``participation``: <Y2>(depth), Y2 = sum_x G^2 / (sum_x G)^2 per sample.
+            * ``weight_correlation`` {depths}: <w(0) w(x)> / <w>^2 - 1 (connected,
+              normalised by <w>^2 = (depth w0)^2, averaged over origins and samples);
+              dims (corr_depth, x) (x, y in 2+1; separations, periodic).
+            * ``weights`` {count=1}: the whole field weights(sample, depth, x) of the
+              first ``count`` samples.
+
+            The response observables share one overload (x0, depth0, force may be given
+            to any of them; conflicting values are an error).
+        progress : callable, optional
+            Called as progress(done, samples) after each sample.
+
+        Returns
+        -------
+        QModel
+            self, with :attr:`variables`, :attr:`coords` (name -> (dims, values, attrs),
+            for :func:`glassgrain.output.make_dataset`) and :attr:`attrs`.
+        """
+        if not (_is_int(samples) and samples > 0):
+            raise ValueError(f"samples must be a positive int, got {samples!r}")
+        samples = int(samples)
+        obs = self._parse(observables)
+        root = rng_mod.root_sequence(rng)
+        H, W, S, N, Dm = self.depth, self.width, self.sites, self.neighbours, self.dimension
+        spatial = ("x",) if Dm == 1 else ("x", "y")
+        sshape = (W,) * Dm
+        f64, i64 = np.float64, np.int64
+        tgt = _targets(Dm, N, W)
+
+        want_mean = "weight_mean" in obs
+        mean_acc = np.zeros(H if want_mean else 0)
+        orders = np.array(obs["weight_moment"]["orders"] if "weight_moment" in obs else [],
+                          dtype=f64)
+        mom_acc = np.zeros((H, orders.size))
+
+        hist_slot = np.full(H, -1, dtype=i64)
+        if "weight_pdf" in obs:
+            o = obs["weight_pdf"]
+            bins = o["bins"]
+            lo, hi = o["range"]
+            if o["spacing"] == "log":
+                hist_lo, hist_inv, hist_log = math.log(lo), bins / math.log(hi / lo), True
+                edges = np.geomspace(lo, hi, bins + 1)
+                centres = np.sqrt(edges[1:] * edges[:-1])
+            else:
+                hist_lo, hist_inv, hist_log = lo, bins / (hi - lo), False
+                edges = np.linspace(lo, hi, bins + 1)
+                centres = 0.5 * (edges[1:] + edges[:-1])
+            for k, dd in enumerate(o["depths"]):
+                hist_slot[dd - 1] = k
+            hist = np.zeros((len(o["depths"]), bins + 2), dtype=i64)
+            keep = (np.arange(W) % o["stride"] == 0)
+            mask = keep if Dm == 1 else np.outer(keep, keep).ravel()
+        else:
+            hist = np.zeros((0, 2), dtype=i64)
+            hist_lo, hist_inv, hist_log = 0.0, 1.0, False
+            mask = np.zeros(S, dtype=np.bool_)
+
+        snap_slot = np.full(H, -1, dtype=i64)
+        if "weight_correlation" in obs:
+            cdepths = obs["weight_correlation"]["depths"]
+            for k, dd in enumerate(cdepths):
+                snap_slot[dd - 1] = k
+            snaps = np.zeros((len(cdepths), S))
+            corr_acc = np.zeros((len(cdepths),) + sshape)
+        else:
+            snaps = np.zeros((0, S))
+
+        n_field = obs["weights"]["count"] if "weights" in obs else 0
+        fields = np.zeros((min(n_field, samples), H, S)) if n_field else None
+        no_field = np.zeros((0, S))
+
+        resp_on = "_overload" in obs
+        x0, depth0, force = obs.get("_overload", (W // 2, 0, 1.0))
+        x0site = x0 if Dm == 1 else x0 * W + x0
+        want_rstat = "response_mean" in obs
+        resp_sum = np.zeros((H, S) if want_rstat else (0, S))
+        resp_sq = np.zeros_like(resp_sum)
+        n_rkeep = obs["response_sample"]["count"] if "response_sample" in obs else 0
+        rkeep = np.zeros((min(n_rkeep, samples), H, S)) if n_rkeep else None
+        want_cent = "centroid_var" in obs
+        want_y2 = "participation" in obs
+        disp = _displacements(Dm, W, x0)
+        cent_acc = np.zeros(H)
+        y2_acc = np.zeros(H)
+
+        ws = np.zeros((2, S))
+        gs = np.zeros((2, S))
+        nb = self.block_rows
+        for smp in range(samples):
+            gen = rng_mod.child_generator(root, smp)
+            ws[:] = 0.0
+            gs[:] = 0.0
+            if resp_on and depth0 == 0:
+                gs[0, x0site] = force
+            field = fields[smp] if fields is not None and smp < fields.shape[0] \
+                else no_field
+            keep_r = rkeep[smp] if rkeep is not None and smp < rkeep.shape[0] \
+                else no_field
+            for r0 in range(0, H, nb):
+                m = min(nb, H - r0)
+                q = self.law._draw(gen, m * S, N)
+                q = q.reshape(m, S, q.shape[1])
+                _advance(q, r0, tgt, self.w0, ws, resp_on, depth0, gs, x0site, force,
+                         want_mean, mean_acc, orders, mom_acc,
+                         hist_slot, hist, hist_lo, hist_inv, hist_log, mask,
+                         snap_slot, snaps, field,
+                         want_rstat, resp_sum, resp_sq, keep_r,
+                         want_cent, want_y2, disp, cent_acc, y2_acc)
+            if "weight_correlation" in obs:
+                for k in range(snaps.shape[0]):
+                    row = snaps[k].reshape(sshape)
+                    f = np.fft.rfftn(row)
+                    corr_acc[k] += np.fft.irfftn(f * np.conj(f), s=sshape)
+            if progress is not None:
+                progress(smp + 1, samples)
+
+        # -- results ----------------------------------------------------------------------
+        V, C = {}, {}
+        depth_c = np.arange(1, H + 1)
+        C["depth"] = (("depth",), depth_c,
+                      _attrs("depth below the free surface, in grain rows",
+                             positive="down"))
+        for ax in spatial:
+            C[ax] = ((ax,), np.arange(W), _attrs(f"lattice {ax} index (periodic, width "
+                                                 f"{W}); separation for correlations"))
+        n_sites = samples * S
+        if want_mean:
+            V["weight_mean"] = (("depth",), mean_acc / n_sites,
+                                _attrs("mean weight <w> over sites and samples, in units "
+                                       "of the grain weight w0 times w0",
+                                       exact="depth * w0"))
+        if orders.size:
+            C["order"] = (("order",), orders, _attrs("moment order n"))
+            V["weight_moment"] = (("depth", "order"), mom_acc / n_sites,
+                                  _attrs("weight moment <w^n> over sites and samples"))
+        if "weight_pdf" in obs:
+            o = obs["weight_pdf"]
+            total = samples * int(mask.sum())
+            widths = np.diff(edges)
+            C["pdf_depth"] = (("pdf_depth",), np.array(o["depths"]),
+                              _attrs("depth of the weight distribution"))
+            C["w_bin"] = (("w_bin",), centres,
+                          _attrs("reduced weight u = w / <w> (bin centre)",
+                                 bounds="w_bin_bounds"))
+            C["w_bin_bounds"] = (("w_bin", "nv"), np.stack([edges[:-1], edges[1:]], 1),
+                                 _attrs("reduced weight bin bounds"))
+            V["weight_pdf"] = (("pdf_depth", "w_bin"), hist[:, 1:-1] / (total * widths),
+                               _attrs("probability density of u = w / <w>",
+                                      count=total, stride=o["stride"],
+                                      spacing=o["spacing"]))
+            V["weight_pdf_below"] = (("pdf_depth",), hist[:, 0] / total,
+                                     _attrs("fraction of u below the histogram range"))
+            V["weight_pdf_above"] = (("pdf_depth",), hist[:, -1] / total,
+                                     _attrs("fraction of u above the histogram range"))
+        if "weight_correlation" in obs:
+            cd = np.array(obs["weight_correlation"]["depths"])
+            C["corr_depth"] = (("corr_depth",), cd, _attrs("depth of the correlation"))
+            mean2 = (cd * self.w0).reshape((-1,) + (1,) * Dm) ** 2
+            V["weight_correlation"] = (("corr_depth",) + spatial,
+                                       corr_acc / n_sites / mean2 - 1.0,
+                                       _attrs("connected normalised weight correlation "
+                                              "<w(0) w(x)> / <w>^2 - 1"))
+        if fields is not None:
+            C["sample"] = (("sample",), np.arange(fields.shape[0]), _attrs("sample index"))
+            V["weights"] = (("sample", "depth") + spatial,
+                            fields.reshape((fields.shape[0], H) + sshape),
+                            _attrs("weight w of each grain"))
+        resp_attrs = dict(x0=x0, depth0=depth0, force=force)
+        above = depth_c < depth0
+        if want_rstat:
+            mean = resp_sum / samples
+            var = (resp_sq / samples - mean ** 2) * (samples / (samples - 1)) \
+                if samples > 1 else np.full_like(mean, np.nan)
+            V["response_mean"] = (("depth",) + spatial, mean.reshape((H,) + sshape),
+                                  _attrs("disorder-averaged response delta w to a point "
+                                         "overload", **resp_attrs))
+            V["response_var"] = (("depth",) + spatial,
+                                 np.maximum(var, 0.0).reshape((H,) + sshape),
+                                 _attrs("sample-to-sample variance of the response",
+                                        **resp_attrs))
+        if rkeep is not None:
+            C["sample"] = (("sample",), np.arange(rkeep.shape[0]), _attrs("sample index"))
+            V["response_sample"] = (("sample", "depth") + spatial,
+                                    rkeep.reshape((rkeep.shape[0], H) + sshape),
+                                    _attrs("single-sample response delta w to a point "
+                                           "overload", **resp_attrs))
+        if want_cent:
+            cv = cent_acc / samples
+            cv[above] = np.nan
+            V["centroid_var"] = (("depth",), cv,
+                                 _attrs("mean squared centroid displacement <[x]^2> of "
+                                        "the single-sample response", **resp_attrs))
+        if want_y2:
+            y2 = y2_acc / samples
+            y2[above] = np.nan
+            V["participation"] = (("depth",), y2,
+                                  _attrs("mean participation ratio Y2 = sum G^2 / "
+                                         "(sum G)^2 of the single-sample response",
+                                         **resp_attrs))
+        self.variables, self.coords = V, C
+        law_params = " ".join(f"{k}={v!r}" for k, v in self.law.params().items())
+        self.attrs = {"model": "qmodel", "dimension": self.dimension,
+                      "neighbours": self.neighbours, "law": self.law.name,
+                      "law_params": law_params, "w0": self.w0, "width": W, "depth": H,
+                      "samples": samples, "seed_entropy": rng_mod.entropy_string(root),
+                      "block_rows": nb}
+        return self
