@@ -67,19 +67,12 @@ def run(scene, *, overrides=None, progress=None, **run_overrides):
 
     try:
         if engine == "master":
-            def solve(out_times):
-                return master.solve(
-                    family, schedule, out_times, initial_drive=initial_drive,
-                    hist_edges=edges, corr_tw=tw, corr_lags=lags, accuracy=spec.accuracy,
-                    progress=None if progress is None else
-                    (lambda f: progress(f, "master equation")))
-            start = 0.0
-            if spec.times_from_step:
-                # The step's start is known only once the triggers before it have fired:
-                # a first solve finds it (the master equation is cheap and deterministic).
-                start = float(solve(np.array([0.0])).step_start[spec.times_from_step])
-            sol = solve(times + start)
-            output_time = times + start
+            sol = master.solve(
+                family, schedule, times, initial_drive=initial_drive, hist_edges=edges,
+                corr_tw=tw, corr_lags=lags, accuracy=spec.accuracy,
+                times_from_step=spec.times_from_step,
+                progress=None if progress is None else
+                (lambda f: progress(f, "master equation")))
             extra_attrs = {f"grid_{k}": v for k, v in sol.grid.items()}
         else:
             def report(rep, t):
@@ -93,17 +86,14 @@ def run(scene, *, overrides=None, progress=None, **run_overrides):
                 initial_drive=initial_drive, hist_edges=edges, corr_tw=tw, corr_lags=lags,
                 trigger_rtol=spec.trigger_rtol, times_from_step=spec.times_from_step,
                 progress=report)
-            output_time = sol.output_time
             extra_attrs = {"subsystems": spec.subsystems, "replicas": spec.replicas}
     except TriggerError as e:
         raise SceneError(scene.source, "", str(e)) from None
 
-    return _dataset(scene, engine, reason, root, times, output_time, sol, extra_attrs, edges,
-                    tw, lags)
+    return _dataset(scene, engine, reason, root, times, sol, extra_attrs, edges, tw, lags)
 
 
-def _dataset(scene, engine, reason, root, times, output_time, sol, extra_attrs, edges, tw,
-             lags):
+def _dataset(scene, engine, reason, root, times, sol, extra_attrs, edges, tw, lags):
     family, schedule = scene.family, scene.schedule
     stochastic = engine == "stochastic"
     lead = ("replica",) if stochastic else ()
@@ -125,7 +115,7 @@ def _dataset(scene, engine, reason, root, times, output_time, sol, extra_attrs, 
         "time": (("time",), times, {"long_name": f"{time_name} since {since}, in units of "
                                                  f"the hop time scale", "units": "1",
                                     "origin_step": origin}),
-        "time_absolute": (lead + ("time",), output_time,
+        "time_absolute": (lead + ("time",), sol.output_time,
                           {"long_name": f"{time_name} since the protocol start",
                            "units": "1"}),
         "drive": (lead + ("time",), sol.drive,

@@ -511,11 +511,12 @@ def read_csv(path):
     ValueErrors naming the file, and the column or row."""
     path = os.fspath(path)
     with open(path, newline="") as f:
-        rows = list(csv.reader(f))
-    rows = [r for r in rows if any(c.strip() for c in r)]
+        # (line number, cells), blank lines skipped but counted.
+        rows = [(i, r) for i, r in enumerate(csv.reader(f), start=1)
+                if any(c.strip() for c in r)]
     if not rows:
         raise ValueError(f"{path}: empty file; need a header with time, density[, sigma]")
-    header = [c.strip().lower() for c in rows[0]]
+    header = [c.strip().lower() for c in rows[0][1]]
     if all(_is_number(c) for c in header):
         raise ValueError(f"{path}: no header row (first row is numeric); need a header "
                          f"with columns time, density[, sigma]")
@@ -525,7 +526,7 @@ def read_csv(path):
                              f"{', '.join(header)})")
     cols = {c: header.index(c) for c in ("time", "density", "sigma") if c in header}
     data = {c: [] for c in cols}
-    for lineno, row in enumerate(rows[1:], start=2):
+    for lineno, row in rows[1:]:
         for c, i in cols.items():
             if i >= len(row):
                 raise ValueError(f"{path}: row {lineno} has no value in column {c!r}")

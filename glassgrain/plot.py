@@ -238,7 +238,8 @@ def _engine_line(ds):
     eng = ds.attrs.get("engine", "?")
     if eng == "stochastic":
         return (f"stochastic engine, {ds.sizes.get('replica', '?')} replicas x "
-                f"{ds.attrs.get('subsystems', '?')} subsystems")
+                f"{ds.attrs.get('subsystems', '?')} subsystems; lines: replica mean, "
+                f"bands: mean $\\pm$ std across replicas")
     return f"{eng} engine"
 
 
@@ -304,9 +305,7 @@ def _band(ax, x, y, color, label=None, lw=1.8, ls="-", thin=True):
     with np.errstate(invalid="ignore"), _quiet():
         mean, std = np.nanmean(y, axis=0), np.nanstd(y, axis=0)
     ax.fill_between(x[0], mean - std, mean + std, color=color, alpha=0.25, lw=0)
-    return ax.plot(x[0], mean, color=color, lw=lw, ls=ls,
-                   label=None if label is None else f"{label} (mean $\\pm$ std, "
-                                                    f"{y.shape[0]} replicas)")[0]
+    return ax.plot(x[0], mean, color=color, lw=lw, ls=ls, label=label)[0]
 
 
 class _quiet:
@@ -338,11 +337,14 @@ def _step_lines(axes, ds, logx):
         drawn = True
 
 
-def _drive_panel(ax, ds, logx):
+def _drive_panel(ax, ds, logx, drive=None, where="post"):
+    """The drive against time as a step plot. By default the ``drive`` coordinate (in
+    force at each output time, held until the next: ``where="post"``); pass the drive
+    in force before each output (:func:`_drive_before`) with ``where="pre"``."""
     t = ds["time"].values
-    drive = _per_replica(ds["drive"])
+    drive = _per_replica(ds["drive"]) if drive is None else np.atleast_2d(drive)
     for r in range(drive.shape[0]):
-        ax.step(t, drive[r], where="post", color="k", lw=1.2 if r == 0 else 0.6,
+        ax.step(t, drive[r], where=where, color="k", lw=1.2 if r == 0 else 0.6,
                 alpha=1.0 if r == 0 else 0.5)
     ax.set_ylabel(textwrap.fill(_drive_label(ds), 18))
     ax.set_xlabel(_time_label(ds))
@@ -393,6 +395,36 @@ def _drive_before(ds):
     return out
 
 
+def _after_switch(t, y, ts, n_grid=150):
+    """Curves after each replica's switch on a common axis of t - t_sw.
+
+    y is (replica, time), ts the (replica,) switch times. Only finite values strictly
+    after the switch are kept (outputs after the protocol's end are nan). One replica:
+    its own points. Several: interpolated in log(t - t_sw) onto a grid over the range
+    every replica covers, so that mean and spread are taken at equal t - t_sw.
+    """
+    parts = []
+    for r, s in enumerate(ts):
+        keep = (t > s) & np.isfinite(y[r])
+        if keep.sum() >= 1:
+            parts.append((t[keep] - s, y[r][keep]))
+    if not parts:
+        return None, None
+    if len(parts) == 1 and len(ts) == 1:
+        return parts[0][0], parts[0][1][np.newaxis]
+    lo = max(p[0].min() for p in parts)
+    hi = min(p[0].max() for p in parts)
+    x = np.geomspace(lo, hi, n_grid) if hi > lo else np.array([lo])
+    return x, np.vstack([np.interp(np.log(x), np.log(dx), v) for dx, v in parts])
+
+
+def _interp_inside(x, xp, fp):
+    """np.interp in log x, nan outside [xp[0], xp[-1]] (never a clamped extrapolation)."""
+    out = np.interp(np.log(x), np.log(xp), fp)
+    out[(x < xp[0]) | (x > xp[-1])] = np.nan
+    return out
+
+
 # -- generic / compaction --------------------------------------------------------------
 
 def _generic(items, kind="generic"):
@@ -417,8 +449,7 @@ def _generic(items, kind="generic"):
     logx = axes[0].get_xscale() == "log"
     for j, (ds, name) in enumerate(items):
         color = f"C{j}"
-        label = (str(ds.attrs.get("scene_name", name)) if len(items) > 1 else
-                 "replicas" if "replica" in ds.dims else None)
+        label = str(ds.attrs.get("scene_name", name)) if len(items) > 1 else None
         for ax, var in zip(axes, names):
             if var not in ds.data_vars:
                 continue
@@ -535,14 +566,11 @@ def _kovacs(items):
         _band(ax_hist, t, y, color, label=tag)
         ax_hist.axhline(ref, color=color, ls="--", lw=1,
                         label=f"{ref_label} = {ref:.4g}")
-        # departure after each replica's own switch, on a common grid of t - t_sw
-        dt = [t[t > s] - s for s in ts]
-        lo = max(d.min() for d in dt if d.size)
-        hi = min(d.max() for d in dt if d.size)
-        x = np.geomspace(lo, hi, 120) if hi > lo else np.array([lo])
-        dep = np.vstack([np.interp(np.log(x), np.log(t[t > s] - s), y[r][t > s] - ref)
-                         for r, s in enumerate(ts)])
-        _band(ax_dep, x, dep, color,
+        x, after = _after_switch(t, y, ts)
+        if x is None:
+            raise ValueError(f"{name}: the kovacs figure needs finite {obs!r} values "
+                             f"after the switch; there are none")
+        _band(ax_dep, x, after - ref, color,
               label=f"{tag}: {_drive_name(ds)}$_2$ = {t2:g}, "
                     f"switch at t = {np.mean(ts):.3g}")
         _drive_panel(ax_drive, ds, logx=True)
@@ -558,8 +586,10 @@ def _kovacs(items):
     ax_dep.axhline(0.0, color="k", lw=0.8)
     ax_dep.set_xscale("log")
     ax_dep.set_xlabel(_time_label(ds0, r"$t - t_{sw}$ after the switch"))
-    ax_dep.set_ylabel(f"{symbol}(t) - {symbol}$_{{ref}}$ (dimensionless)")
-    ax_dep.set_title(f"Kovacs hump: departure from the reference after the switch",
+    ref_sym = (f"{symbol}$_{{eq}}$({_drive_name(ds0)}$_2$)" if ref_label.startswith("$E_")
+               else f"{symbol} at the switch")
+    ax_dep.set_ylabel(f"{symbol}(t) - {ref_sym} (dimensionless)")
+    ax_dep.set_title(f"Kovacs effect: departure from {ref_sym} after the switch",
                      fontsize=10)
     ax_dep.grid(alpha=0.3)
     ax_dep.legend(fontsize=8)
@@ -607,12 +637,10 @@ def _josserand(items):
         t = ds["time"].values
         y = _per_replica(ds[obs])
         ts = _per_replica(ds["step_start"])[:, -1]
-        dt = [t[t > s] - s for s in ts]
-        lo = max(d.min() for d in dt if d.size)
-        hi = min(d.max() for d in dt if d.size)
-        x = np.geomspace(lo, hi, 150) if hi > lo else np.array([lo])
-        ys = np.vstack([np.interp(np.log(x), np.log(t[t > s] - s), y[r][t > s])
-                        for r, s in enumerate(ts)])
+        x, ys = _after_switch(t, y, ts)
+        if x is None:
+            raise ValueError(f"{name}: the josserand figure needs finite {obs!r} values "
+                             f"after the jump; there are none")
         is_ref = i == ref
         color = "k" if is_ref else cmap(0.1 if ga < gb else 0.9)
         label = (f"preparation $\\Gamma_a$ = {ga:g}, then $\\Gamma_b$ = {gb:g}"
@@ -625,7 +653,7 @@ def _josserand(items):
         for x, ys, color, ga, is_ref in curves:
             if is_ref:
                 continue
-            diff = ys - np.interp(np.log(x), np.log(xr_), yr_)
+            diff = ys - _interp_inside(x, xr_, yr_)
             _band(ax_diff, x, diff, color, label=f"$\\Gamma_a$ = {ga:g}", thin=False)
         ax_diff.axhline(0.0, color="k", ls="--", lw=1, label="reference")
         ax_diff.set_ylabel(textwrap.fill(f"{obs} minus the reference's "
@@ -642,8 +670,8 @@ def _josserand(items):
     ax.legend(fontsize=8, loc="best")
     ax.set_title("after the amplitude jump: memory of the preparation", fontsize=10)
     ds0 = info[ref if ref is not None else 0][0]
-    fig.suptitle("Josserand amplitude jump: " + ", ".join(
-        f"{_sym(ds0)}$_a$ = {it[3]:g}" for it in info) + f" then {_sym(ds0)}$_b$ = "
+    fig.suptitle(f"Josserand amplitude jump: preparations {_sym(ds0)}$_a$ = " + ", ".join(
+        f"{it[3]:g}" for it in info) + f", then {_sym(ds0)}$_b$ = "
         f"{info[0][4]:g}\n{_engine_line(ds0)}", fontsize=11)
     return fig
 
@@ -654,7 +682,8 @@ def _nowak(items):
     ds, name = items[0]
     obs = "density" if "density" in ds.data_vars else (_observables(ds) or ["density"])[0]
     _require(ds, name, "nowak", variables=[obs, "drive", "time"])
-    g = np.nanmean(_drive_before(ds), axis=0)
+    before = _drive_before(ds)
+    g = np.nanmean(before, axis=0)
     y = _per_replica(ds[obs])
     with _quiet():
         ym, ys = np.nanmean(y, axis=0), np.nanstd(y, axis=0)
@@ -704,7 +733,7 @@ def _nowak(items):
     ax_t.grid(alpha=0.3)
     ax_t.tick_params(labelbottom=False)
     ax_t.set_title("against time", fontsize=10)
-    _drive_panel(ax_d, ds, logx)
+    _drive_panel(ax_d, ds, logx, drive=before, where="pre")
     _title(fig, ds)
     return fig
 
@@ -719,7 +748,12 @@ def _aging(items):
     fig = Figure(figsize=(12, 5.2), layout="constrained")
     ax1, ax2 = fig.subplots(1, 2, sharey=True)
     cmap = _cmap("viridis")
+    drawn = [i for i in range(len(tw)) if np.isfinite(c[:, i, :]).any()]
+    if not drawn:
+        raise ValueError(f"{name}: 'correlation' has no finite value to draw")
     for i, w in enumerate(tw):
+        if i not in drawn:      # t_w at or after the protocol's end: nothing measured
+            continue
         color = cmap(i / max(len(tw) - 1, 1) * 0.9)
         label = f"$t_w$ = {w:.3g}"
         _band(ax1, lag, c[:, i, :], color, label=label)

@@ -112,6 +112,9 @@ class MasterSolution:
         Protocol step in force at each output time (-1 after ``end_time``).
     grid : dict of str -> number
         Discretisation used (cells, b_max, steps_per_decade, scheme orders, ...).
+    output_time : (J,) float
+        Absolute time of each output (differs from ``times`` when they count from the
+        start of a later step).
     """
 
     mean_state: np.ndarray
@@ -123,6 +126,7 @@ class MasterSolution:
     drive: np.ndarray
     step: np.ndarray
     grid: dict
+    output_time: np.ndarray
 
 
 # ---------------------------------------------------------------------------------------
@@ -464,19 +468,28 @@ def _trigger_check(family, schedule, k, mean):
 
 
 def _integrate(family, grid, schedule, times, *, steps_per_decade, initial_drive=None,
-               corr_tw=None, corr_lags=None, trigger_rtol=1e-10, progress=None):
+               corr_tw=None, corr_lags=None, trigger_rtol=1e-10, times_from_step=0,
+               progress=None):
     """Solve (ME) on a given grid; the work horse of :func:`solve` (see its docstring).
 
     Exposed privately so tests can run the integrator on cells of their choice against a
     dense matrix exponential.
     """
-    times = np.asarray(times, dtype=float)
-    J = len(times)
+    rel_times = np.asarray(times, dtype=float)
+    J = len(rel_times)
     K = schedule.n_segments
     na = grid.n_active
     q = 10.0 ** (1.0 / steps_per_decade)
     tw = None if corr_tw is None else np.asarray(corr_tw, dtype=float)
-    stops = np.unique(times if tw is None else np.concatenate([times, tw]))
+
+    def stopping_points(out_times):
+        finite = out_times[np.isfinite(out_times)]
+        return np.unique(finite if tw is None else np.concatenate([finite, tw]))
+
+    # Output times count from the start of step ``times_from_step``: until it starts
+    # they are parked at +inf (nothing recorded, no stopping points).
+    times = rel_times + (0.0 if times_from_step == 0 else math.inf)
+    stops = stopping_points(times)
 
     P = _initial_state(family, grid, initial_drive)
     work = np.empty_like(P)
@@ -530,6 +543,9 @@ def _integrate(family, grid, schedule, times, *, steps_per_decade, initial_drive
         t_seg = t
         if np.isnan(step_start[schedule.step[k]]):
             step_start[schedule.step[k]] = t
+            if schedule.step[k] == times_from_step and times_from_step > 0:
+                times = rel_times + t
+                stops = stopping_points(times)
         triggered = schedule.trigger_observable[k] is not None
         if triggered:
             obs, target, v0 = _trigger_check(family, schedule, k, mean)
@@ -622,7 +638,8 @@ def _integrate(family, grid, schedule, times, *, steps_per_decade, initial_drive
                  "steps": n_steps_taken, "first_step_factor": _FIRST_STEP})
     return MasterSolution(mean_state=out_mean, hops=out_hops, histogram=out_hist,
                           correlation=corr, step_start=step_start, end_time=end_time,
-                          drive=out_drive, step=out_step, grid=info)
+                          drive=out_drive, step=out_step, grid=info,
+                          output_time=np.where(np.isfinite(times), times, np.nan))
 
 
 def _log_fraction(elapsed, total, tau0):
@@ -657,7 +674,8 @@ def _check_inputs(times, hist_edges, corr_tw, corr_lags, accuracy, trigger_rtol)
 
 
 def solve(family, schedule, times, *, initial_drive=None, hist_edges=None,
-          corr_tw=None, corr_lags=None, accuracy=1e-6, trigger_rtol=1e-10, progress=None):
+          corr_tw=None, corr_lags=None, accuracy=1e-6, trigger_rtol=1e-10, times_from_step=0,
+          progress=None):
     """Solve the trap-model master equation (ME) over a protocol.
 
     dP(b,t)/dt = -r(b) P + a(t) P0(b), a(t) = ∫ r P db, r = exp(lr0_k - beta_k b) in
@@ -669,7 +687,8 @@ def solve(family, schedule, times, *, initial_drive=None, hist_edges=None,
     family : trap.TrapFamily
     schedule : protocol.Schedule
     times : (J,) array
-        Sorted output times >= 0 from the start of the protocol.
+        Sorted output times >= 0 from the start of protocol step ``times_from_step``
+        (0: the start of the protocol).
     initial_drive : float, optional
         None: start from the prior P0 (fresh draws). A drive value: start in equilibrium
         there, P ∝ P0 tau (ValueError where the family has no equilibrium).
@@ -711,6 +730,7 @@ def solve(family, schedule, times, *, initial_drive=None, hist_edges=None,
                        initial_drive=initial_drive, hist_edges=hist_edges)
     sol = _integrate(family, grid, schedule, times, steps_per_decade=steps_per_decade,
                      initial_drive=initial_drive, corr_tw=corr_tw, corr_lags=corr_lags,
-                     trigger_rtol=trigger_rtol, progress=progress)
+                     trigger_rtol=trigger_rtol, times_from_step=times_from_step,
+                     progress=progress)
     sol.grid["accuracy"] = float(accuracy)
     return sol

@@ -75,21 +75,28 @@ def _check_n(n):
 
 
 def _complete(free, N):
-    """Full (n, N) q's from the kernel's draw: (n, N) already, or (n, N - 1) with the
-    last component implicit (1 - the sum of the others)."""
-    if free.shape[1] == N:
+    """Full (N, n) q's from the kernel's component-major draw: (N, n) already, or
+    (N - 1, n) with the last component implicit (1 - the sum of the others)."""
+    if free.shape[0] == N:
         return free
-    out = np.empty((free.shape[0], N))
-    out[:, :N - 1] = free
-    out[:, N - 1] = 1.0 - free.sum(axis=1)
+    out = np.empty((N, free.shape[1]))
+    out[:N - 1] = free
+    out[N - 1] = 1.0 - free.sum(axis=0)
     return out
 
 
-def _flat_simplex(rng, n, N):
-    """(n, N) points uniform on the simplex: normalised unit exponentials (Dirichlet(1))."""
-    e = rng.standard_exponential((n, N))
-    e /= e.sum(axis=1, keepdims=True)
+def _normalise(e):
+    """Divide the columns of a component-major (N, n) array by their sums, in place."""
+    tot = e[0].copy()
+    for k in range(1, e.shape[0]):
+        tot += e[k]
+    e /= tot
     return e
+
+
+def _flat_simplex(rng, n, N):
+    """(N, n) points uniform on the simplex: normalised unit exponentials (Dirichlet(1))."""
+    return _normalise(rng.standard_exponential((N, n)))
 
 
 def _cap_fraction(M, c):
@@ -111,9 +118,11 @@ def _cap_fraction(M, c):
 class Law:
     """Base of the transmission laws: the distribution of one grain's N fractions q.
 
-    Subclasses implement ``_draw(rng, n, N)``, returning the q's as an (n, N) array or,
-    for N = 2, as an (n, 1) array of q_1 alone (q_2 = 1 - q_1), which is what the kernel
-    consumes. :meth:`sample` always returns the full (n, N) array from the same draws.
+    Subclasses implement ``_draw(rng, n, N)``, returning the q's component-major, as an
+    (N, n) array or, for N = 2, as a (1, n) array of q_1 alone (q_2 = 1 - q_1): that is
+    what the kernel consumes (contiguous per component, which keeps the NumPy draws and
+    their normalisation vectorised). :meth:`sample` returns the full (n, N) array built
+    from the same draws.
     """
 
     name = "law"
@@ -132,7 +141,7 @@ class Law:
         N = _check_N(N)
         n = _check_n(n)
         self.check_neighbours(N)
-        return _complete(self._draw(rng, n, N), N)
+        return np.ascontiguousarray(_complete(self._draw(rng, n, N), N).T)
 
     def check_neighbours(self, N):
         """Raise ValueError if the law cannot be used with N neighbours."""
@@ -161,7 +170,16 @@ class Flat(Law):
 
     def _draw(self, rng, n, N):
         if N == 2:
-            return rng.random((n, 1))
+            return rng.random((1, n))
+        if N == 3:
+            # spacings of two sorted uniforms: three times cheaper than exponentials;
+            # the third fraction (1 - max) is left implicit
+            u = rng.random((2, n))
+            out = np.empty((2, n))
+            np.minimum(u[0], u[1], out=out[0])
+            np.maximum(u[0], u[1], out=out[1])
+            out[1] -= out[0]
+            return out
         return _flat_simplex(rng, n, N)
 
     def density(self, q, N=2):
@@ -172,26 +190,26 @@ class Flat(Law):
 
 
 def _dirichlet(rng, alpha, n, N):
-    """Dirichlet(alpha, ..., alpha) rows; the (n, 1) first component alone when N = 2.
+    """Dirichlet(alpha, ..., alpha), component-major (N, n); the (1, n) first component
+    alone when N = 2.
 
-    For alpha < 1, Gamma(alpha) variates underflow to 0 (all of a row's, for small alpha),
-    so they are built in logs: G = G' U^(1/alpha) with G' ~ Gamma(alpha + 1) and U
-    uniform, then normalised with the log-sum-exp shift.
+    For small alpha, Gamma(alpha) variates underflow to 0 (P(G < 1e-308) is about
+    1e-308^alpha / Gamma(alpha + 1)), and a row whose variates all underflow would be
+    0/0; below alpha = 0.05 they are built in logs, G = G' U^(1/alpha) with
+    G' ~ Gamma(alpha + 1) and U uniform, and normalised after the log-sum-exp shift.
     """
-    if alpha >= 1.0:
-        g = rng.standard_gamma(alpha, (n, N))
+    if alpha >= 0.05:
+        g = rng.standard_gamma(alpha, (N, n))
         if N == 2:
-            return g[:, :1] / (g[:, 0:1] + g[:, 1:2])
-        g /= g.sum(axis=1, keepdims=True)
-        return g
-    lg = np.log(rng.standard_gamma(alpha + 1.0, (n, N)))
-    lg += np.log(rng.random((n, N))) / alpha
-    lg -= lg.max(axis=1, keepdims=True)
+            return g[:1] / (g[0] + g[1])
+        return _normalise(g)
+    lg = np.log(rng.standard_gamma(alpha + 1.0, (N, n)))
+    lg += np.log(rng.random((N, n))) / alpha
+    lg -= lg.max(axis=0)
     if N == 2:
-        return 1.0 / (1.0 + np.exp(lg[:, 1:2] - lg[:, 0:1]))
-    e = np.exp(lg)
-    e /= e.sum(axis=1, keepdims=True)
-    return e
+        with np.errstate(over="ignore"):   # exp -> inf gives q = 0, as it should
+            return 1.0 / (1.0 + np.exp(lg[1:2] - lg[0:1]))
+    return _normalise(np.exp(lg))
 
 
 def _beta_pdf(q, a, b):
@@ -271,9 +289,9 @@ class Takayasu(Law):
     def _draw(self, rng, n, N):
         k = rng.integers(0, N, n)
         if N == 2:
-            return (k == 0).astype(float)[:, None]
-        out = np.zeros((n, N))
-        out[np.arange(n), k] = 1.0
+            return (k == 0).astype(float)[None, :]
+        out = np.zeros((N, n))
+        out[k, np.arange(n)] = 1.0
         return out
 
 
@@ -329,21 +347,24 @@ class Truncated(Law):
         if c >= 1.0:
             return Flat()._draw(rng, n, N)
         if N == 2:
-            return (1.0 - c) + (2.0 * c - 1.0) * rng.random((n, 1))
+            return (1.0 - c) + (2.0 * c - 1.0) * rng.random((1, n))
         s = N * c - 1.0
         if c <= 1.0 / (N - 1):
             return c - s * _flat_simplex(rng, n, N)
         reflected = c < 2.0 / N
         acc = self.acceptance(N)
-        out = np.empty((n, N))
+        out = np.empty((N, n))
         filled = 0
         while filled < n:
             m = int((n - filled) / acc * 1.05) + 16
             p = _flat_simplex(rng, m, N)
             q = c - s * p if reflected else p
-            q = q[np.all((q >= 0.0) & (q <= c), axis=1)]
-            take = min(n - filled, q.shape[0])
-            out[filled:filled + take] = q[:take]
+            ok = q[0] <= c if not reflected else q[0] >= 0.0
+            for k in range(1, N):
+                ok &= (q[k] <= c) if not reflected else (q[k] >= 0.0)
+            q = q[:, ok]
+            take = min(n - filled, q.shape[1])
+            out[:, filled:filled + take] = q[:, :take]
             filled += take
         return out
 
@@ -421,7 +442,7 @@ def _advance(q, r0, tgt, w0, ws, resp_on, depth0, gs, x0site, force,
              want_cent, want_y2, disp, cent_acc, y2_acc):
     """Propagate rows r0 .. r0 + q.shape[0] - 1 to the next row, eq. (liudiscret).
 
-    Row R's grains (fractions q[R - r0], shape (sites, K)) send their weights
+    Row R's grains (fractions q[:, R - r0, :], shape (K, sites)) send their weights
     ws[R % 2] to row R + 1, which becomes ws[(R + 1) % 2] = w0 + the transmitted
     weight. With K = N - 1 the last fraction is 1 - the sum of the others. Row 0 is the
     virtual surface (zero weight). The response gs to a point overload ``force`` at
@@ -440,9 +461,9 @@ def _advance(q, r0, tgt, w0, ws, resp_on, depth0, gs, x0site, force,
 
     No Python objects; all sizes come from the arrays.
     """
-    nb = q.shape[0]
-    S = q.shape[1]
-    K = q.shape[2]
+    K = q.shape[0]
+    nb = q.shape[1]
+    S = q.shape[2]
     N = tgt.shape[1]
     implicit = K < N
     bins = hist.shape[1] - 2
@@ -458,7 +479,7 @@ def _advance(q, r0, tgt, w0, ws, resp_on, depth0, gs, x0site, force,
         if R > 0:
             if N == 2 and implicit:
                 for s in range(S):
-                    x = q[r, s, 0] * a[s]
+                    x = q[0, r, s] * a[s]
                     b[tgt[s, 0]] += x
                     b[tgt[s, 1]] += a[s] - x
             else:
@@ -466,7 +487,7 @@ def _advance(q, r0, tgt, w0, ws, resp_on, depth0, gs, x0site, force,
                     ww = a[s]
                     acc = 0.0
                     for k in range(K):
-                        qq = q[r, s, k]
+                        qq = q[k, r, s]
                         b[tgt[s, k]] += qq * ww
                         acc += qq
                     if implicit:
@@ -484,13 +505,13 @@ def _advance(q, r0, tgt, w0, ws, resp_on, depth0, gs, x0site, force,
                         if implicit:
                             acc = 0.0
                             for k in range(K):
-                                qq = q[r, s, k]
+                                qq = q[k, r, s]
                                 gb[tgt[s, k]] += qq * gg
                                 acc += qq
                             gb[tgt[s, N - 1]] += (1.0 - acc) * gg
                         else:
                             for k in range(K):
-                                gb[tgt[s, k]] += q[r, s, k] * gg
+                                gb[tgt[s, k]] += q[k, r, s] * gg
                 g_live = True
             elif d == depth0:
                 for s in range(S):
@@ -915,7 +936,7 @@ class QModel:
             for r0 in range(0, H, nb):
                 m = min(nb, H - r0)
                 q = self.law._draw(gen, m * S, N)
-                q = q.reshape(m, S, q.shape[1])
+                q = q.reshape(q.shape[0], m, S)
                 _advance(q, r0, tgt, self.w0, ws, resp_on, depth0, gs, x0site, force,
                          want_mean, mean_acc, orders, mom_acc,
                          hist_slot, hist, hist_lo, hist_inv, hist_log, mask,
