@@ -30,7 +30,7 @@ def choose_engine(scene):
     return "stochastic", "auto: an observable needs replica fluctuations"
 
 
-def run(scene, *, overrides=None, progress=None, **run_overrides):
+def run(scene, *, overrides=None, progress=None, rng=None, **run_overrides):
     """Run a scene and return its Dataset.
 
     Parameters
@@ -39,6 +39,9 @@ def run(scene, *, overrides=None, progress=None, **run_overrides):
     overrides : dict, optional
         Dotted scene keys to set first, e.g. ``{"model.Tg": 0.8, "protocol[0].T": 1.2}``.
     progress : callable(fraction, message) or None
+    rng : None, int, SeedSequence or Generator, optional
+        The run's root randomness (SPEC 7), in place of the scene's ``run.seed``; a sweep
+        passes each task its own spawned SeedSequence.
     **run_overrides
         ``engine``, ``replicas``, ``subsystems``, ``seed``: shortcuts for ``run.<key>``.
     """
@@ -62,7 +65,7 @@ def run(scene, *, overrides=None, progress=None, **run_overrides):
     tw = np.array(corr.t_w) if corr else None
     lags = np.array(corr.lags) if corr else None
     initial_drive = scene.initial.drive if scene.initial.state == "equilibrium" else None
-    root = rng_mod.root_sequence(spec.seed)
+    root = rng_mod.root_sequence(spec.seed if rng is None else rng)
     horizon = schedule.fixed_end() or schedule.longest_end()
 
     try:
@@ -146,6 +149,7 @@ def _dataset(scene, engine, reason, root, times, sol, extra_attrs, edges, tw, la
         "family": family.name,
         "drive_name": family.drive,
         "seed_entropy": rng_mod.entropy_string(root) if stochastic else "none (deterministic)",
+        "seed_spawn_key": " ".join(str(k) for k in root.spawn_key),
         "versions": output.versions(),
         "ramp_treatment": "piecewise-constant drive: ramps are staircases, resolution in "
                           "step_description",
