@@ -97,6 +97,45 @@ def _cmd_run(args, parser):
     return 0
 
 
+def _cmd_fit(args, parser):
+    from . import fits
+    path = args.file
+    if args.output and os.path.exists(args.output) and not args.overwrite:
+        raise OutputExistsError(f"{args.output} exists; pass --overwrite to replace it")
+    try:
+        if path.lower().endswith(".csv"):
+            results = fits.fit_csv(path, args.law)
+        else:
+            import xarray as xr
+            try:
+                with xr.open_dataset(path) as ds:
+                    ds.load()
+            except (OSError, ValueError) as e:
+                raise ValueError(f"cannot read {path} as netCDF: {e}") from None
+            results = fits.fit_dataset(ds, args.var, args.law)
+    except (ValueError, KeyError, OSError) as e:
+        message = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+        raise SceneError(path, "", message.strip("'\"")) from None
+    print(fits.format_table(results))
+    if args.output:
+        fits.write_json(results, args.output)
+        print(f"glassgrain: wrote {args.output}", file=sys.stderr)
+    return 0
+
+
+def _cmd_plot(args, parser):
+    from . import plot
+    out = args.output or os.path.splitext(args.files[0])[0] + ".png"
+    if os.path.exists(out) and not args.overwrite:
+        raise OutputExistsError(f"{out} exists; pass --overwrite to replace it")
+    try:
+        plot.main(args.files, out, args.kind)
+    except (OSError, ValueError) as e:
+        raise SceneError(args.files[0], "", str(e)) from None
+    print(f"glassgrain: wrote {out}", file=sys.stderr)
+    return 0
+
+
 def _cmd_bench(args, parser):
     from . import bench
     bench.main(quick=args.quick)
@@ -124,6 +163,24 @@ def build_parser():
     c.add_argument("scene")
     c.add_argument("--set", action="append", metavar="dotted.key=value")
     c.set_defaults(func=_cmd_check)
+
+    f = sub.add_parser("fit", help="fit compaction laws to a run (.nc) or measured data "
+                                   "(.csv: time, density[, sigma])")
+    f.add_argument("file")
+    f.add_argument("--law", default="all",
+                   choices=("knight", "stretched", "power", "free_volume", "all"))
+    f.add_argument("--var", default="density", help="variable of a .nc file to fit")
+    f.add_argument("-o", "--output", help="write the results as JSON")
+    f.add_argument("--overwrite", action="store_true")
+    f.set_defaults(func=_cmd_fit)
+
+    pl = sub.add_parser("plot", help="default figure of one run (or several, for the "
+                                     "Josserand comparison)")
+    pl.add_argument("files", nargs="+")
+    pl.add_argument("-o", "--output", help="PNG file (default: beside the first input)")
+    pl.add_argument("--kind", help="figure kind (default: chosen from the scene)")
+    pl.add_argument("--overwrite", action="store_true")
+    pl.set_defaults(func=_cmd_plot)
 
     b = sub.add_parser("bench", help="print kernel and master-engine speed figures")
     b.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")

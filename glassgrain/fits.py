@@ -651,15 +651,22 @@ def _jsonable(x):
 
 
 def write_json(results, path):
-    """Write results (and their AIC ranking, when comparable) as strict JSON (nan and
-    inf become null) to a temporary file in the same folder, then rename it into place."""
+    """Write results as strict JSON (nan and inf become null) to a temporary file in the
+    same folder, then rename it into place.
+
+    The file maps each law to its result ({"params": {NAME: {"value", "stderr"}},
+    "chi2_red", "aic", "converged", ...}); where the AICs are comparable each result also
+    carries its "aic_rank" (1 = best), "delta_aic" and "akaike_weight".
+    """
     path = os.fspath(path)
-    doc = {"results": results}
+    doc = {name: dict(r) for name, r in results.items()}
     try:
-        doc["ranking"] = compare(results)
-    except ValueError as e:
-        doc["ranking"] = None
-        doc["ranking_message"] = str(e)
+        ranking = compare(results)
+    except ValueError:
+        ranking = []
+    for rank, row in enumerate(ranking, 1):
+        doc[row["law"]].update(aic_rank=rank, delta_aic=row["delta_aic"],
+                               akaike_weight=row["weight"])
     folder = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=".glassgrain-", suffix=".json.part", dir=folder)
     try:

@@ -226,6 +226,28 @@ def _per_replica(da):
     return v if "replica" in da.dims else v[np.newaxis]
 
 
+def _origin(ds):
+    """Index of the protocol step the ``time`` coordinate counts from (0: the start)."""
+    try:
+        return int(ds["time"].attrs.get("origin_step", 0))
+    except (TypeError, ValueError):
+        return 0
+
+
+def _absolute_time(ds):
+    """(replica, time) output times since the protocol start: ``time_absolute`` when the
+    Dataset has it, else ``time`` plus the start of its origin step."""
+    n_rep = ds.sizes.get("replica", 1)
+    if "time_absolute" in ds.variables:
+        return np.broadcast_to(_per_replica(ds["time_absolute"]),
+                               (n_rep, ds.sizes["time"])).copy()
+    t = np.broadcast_to(ds["time"].values.astype(float), (n_rep, ds.sizes["time"])).copy()
+    k = _origin(ds)
+    if k and "step_start" in ds.variables:
+        t += _per_replica(ds["step_start"])[:, k][:, np.newaxis]
+    return t
+
+
 def _observables(ds):
     """Names of the observables against time, family means first."""
     names = [str(n) for n, v in ds.data_vars.items()
@@ -263,8 +285,12 @@ def _label(da, width=34):
     return textwrap.fill(f"{long} ({_units(da)})", width)
 
 
-def _time_label(ds, what="t"):
+def _time_label(ds, what=None):
+    """Axis label of a time axis; by default the ``time`` coordinate's own meaning."""
     noun = "taps" if ds.attrs.get("family") == "granular" else "time"
+    if what is None:
+        k = _origin(ds)
+        what = "t" if k == 0 else f"$t - t_{{{k}}}$ since step {k} starts"
     return f"{noun} {what} (units of the hop time $\\tau_0$)"
 
 
@@ -304,8 +330,11 @@ def _band(ax, x, y, color, label=None, lw=1.8, ls="-", thin=True):
             ax.plot(x[r], y[r], color=color, lw=0.5, alpha=0.45)
     with np.errstate(invalid="ignore"), _quiet():
         mean, std = np.nanmean(y, axis=0), np.nanstd(y, axis=0)
-    ax.fill_between(x[0], mean - std, mean + std, color=color, alpha=0.25, lw=0)
-    return ax.plot(x[0], mean, color=color, lw=lw, ls=ls, label=label)[0]
+        # replicas' own clocks (absolute times after their own switches) differ a little:
+        # the band is drawn at their mean time
+        xm = x[0] if np.array_equal(x, np.broadcast_to(x[0], x.shape)) else np.nanmean(x, 0)
+    ax.fill_between(xm, mean - std, mean + std, color=color, alpha=0.25, lw=0)
+    return ax.plot(xm, mean, color=color, lw=lw, ls=ls, label=label)[0]
 
 
 class _quiet:
@@ -321,12 +350,15 @@ class _quiet:
         self._w.__exit__(*exc)
 
 
-def _step_lines(axes, ds, logx):
+def _step_lines(axes, ds, logx, absolute=False):
     """Dotted vertical lines at the protocol step starts (t = 0 is not drawn on a log
-    axis); one line per replica when the replicas switch at their own times."""
+    axis); one line per replica when the replicas switch at their own times. On the
+    ``time`` axis (``absolute=False``) they are counted from its origin step."""
     if "step_start" not in ds.variables:
         return
     starts = _per_replica(ds["step_start"])
+    if not absolute and _origin(ds):
+        starts = starts - starts[:, _origin(ds)][:, np.newaxis]
     drawn = False
     for s in np.unique(np.round(starts[np.isfinite(starts)], 12)):
         if s <= 0 and (logx or s == 0):
@@ -337,17 +369,19 @@ def _step_lines(axes, ds, logx):
         drawn = True
 
 
-def _drive_panel(ax, ds, logx, drive=None, where="post"):
+def _drive_panel(ax, ds, logx, drive=None, where="post", absolute=False):
     """The drive against time as a step plot. By default the ``drive`` coordinate (in
     force at each output time, held until the next: ``where="post"``); pass the drive
-    in force before each output (:func:`_drive_before`) with ``where="pre"``."""
-    t = ds["time"].values
+    in force before each output (:func:`_drive_before`) with ``where="pre"``. The time
+    axis is ``time`` or, with ``absolute``, the time since the protocol start."""
     drive = _per_replica(ds["drive"]) if drive is None else np.atleast_2d(drive)
+    t = np.broadcast_to(_absolute_time(ds) if absolute else ds["time"].values,
+                        drive.shape)
     for r in range(drive.shape[0]):
-        ax.step(t, drive[r], where=where, color="k", lw=1.2 if r == 0 else 0.6,
+        ax.step(t[r], drive[r], where=where, color="k", lw=1.2 if r == 0 else 0.6,
                 alpha=1.0 if r == 0 else 0.5)
     ax.set_ylabel(textwrap.fill(_drive_label(ds), 18))
-    ax.set_xlabel(_time_label(ds))
+    ax.set_xlabel(_time_label(ds, "t" if absolute else None))
     if logx:
         ax.set_xscale("log")
     lo, hi = np.nanmin(drive), np.nanmax(drive)
@@ -381,9 +415,10 @@ def _drive_before(ds):
     starts = _per_replica(ds["step_start"])
     if starts.shape[-1] != sched.n_steps:
         return drive
-    t = ds["time"].values
+    t_abs = _absolute_time(ds)
     out = np.empty_like(drive)
     for r in range(drive.shape[0]):
+        t = t_abs[r]
         seg_start = []
         for s in range(sched.n_steps):
             d = sched.duration[sched.step == s]
@@ -395,19 +430,30 @@ def _drive_before(ds):
     return out
 
 
-def _after_switch(t, y, ts, n_grid=150):
-    """Curves after each replica's switch on a common axis of t - t_sw.
+def _after_switch(ds, obs, n_grid=150):
+    """(x, y): ``obs`` after each replica's switch (the start of the last protocol step)
+    on a common axis x = t - t_sw, y of shape (replica, len(x)).
 
-    y is (replica, time), ts the (replica,) switch times. Only finite values strictly
-    after the switch are kept (outputs after the protocol's end are nan). One replica:
-    its own points. Several: interpolated in log(t - t_sw) onto a grid over the range
-    every replica covers, so that mean and spread are taken at equal t - t_sw.
+    When ``time`` counts from the switch (``times.from_step``) it is that axis already.
+    Otherwise t - t_sw is rebuilt from the absolute times and the recorded switch times:
+    only finite values strictly after the switch are kept (outputs after the protocol's
+    end are nan); one replica keeps its own points, several are interpolated in
+    log(t - t_sw) onto a grid over the range every replica covers, so that mean and
+    spread are taken at equal t - t_sw.
     """
+    y = _per_replica(ds[obs])
+    last = ds.sizes["step"] - 1
+    if _origin(ds) == last:
+        x = ds["time"].values.astype(float)
+        keep = (x > 0) & np.isfinite(y).any(axis=0)
+        return (x[keep], y[:, keep]) if keep.any() else (None, None)
+    t = _absolute_time(ds)
+    ts = _per_replica(ds["step_start"])[:, last]
     parts = []
     for r, s in enumerate(ts):
-        keep = (t > s) & np.isfinite(y[r])
+        keep = (t[r] > s) & np.isfinite(y[r])
         if keep.sum() >= 1:
-            parts.append((t[keep] - s, y[r][keep]))
+            parts.append((t[r][keep] - s, y[r][keep]))
     if not parts:
         return None, None
     if len(parts) == 1 and len(ts) == 1:
@@ -461,6 +507,8 @@ def _generic(items, kind="generic"):
         ax.grid(alpha=0.3)
         ax.tick_params(labelbottom=False)
     _step_lines(axes, ds0, logx)
+    if _origin(ds0):
+        axes[-1].set_xlabel(_time_label(ds0))
     handles, labels = axes[0].get_legend_handles_labels()
     if labels:
         axes[0].legend(fontsize=8)
@@ -559,19 +607,20 @@ def _kovacs(items):
     for j, (ds, name) in enumerate(items):
         obs, ref, t2, ref_label = _kovacs_target(ds, name)
         color = f"C{j}"
-        t = ds["time"].values
         y = _per_replica(ds[obs])
         ts = _per_replica(ds["step_start"])[:, -1]
         tag = ds.attrs.get("scene_name", name) if len(items) > 1 else obs
-        _band(ax_hist, t, y, color, label=tag)
+        # as written: the whole history, or from the switch on when the scene's output
+        # times count from it (times.from_step)
+        _band(ax_hist, ds["time"].values, y, color, label=tag)
         ax_hist.axhline(ref, color=color, ls="--", lw=1,
                         label=f"{ref_label} = {ref:.4g}")
-        x, after = _after_switch(t, y, ts)
+        x, after = _after_switch(ds, obs)
         if x is None:
             raise ValueError(f"{name}: the kovacs figure needs finite {obs!r} values "
                              f"after the switch; there are none")
         _band(ax_dep, x, after - ref, color,
-              label=f"{tag}: {_drive_name(ds)}$_2$ = {t2:g}, "
+              label=f"{tag}: {_sym(ds)}$_2$ = {t2:g}, "
                     f"switch at t = {np.mean(ts):.3g}")
         _drive_panel(ax_drive, ds, logx=True)
         symbol = {"energy": "E"}.get(obs, obs)
@@ -579,7 +628,9 @@ def _kovacs(items):
     _set_time_scale(ax_hist, ds0["time"].values)
     _step_lines([ax_hist, ax_drive], ds0, logx=True)
     ax_hist.set_ylabel(_label(ds0[obs]))
-    ax_hist.set_title("whole history", fontsize=10)
+    ax_hist.set_title("whole history" if _origin(ds0) == 0 else
+                      f"as written: from the start of step {_origin(ds0)} (the switch)",
+                      fontsize=10)
     ax_hist.tick_params(labelbottom=False)
     ax_hist.grid(alpha=0.3)
     ax_hist.legend(fontsize=8)
@@ -589,7 +640,7 @@ def _kovacs(items):
     ref_sym = (f"{symbol}$_{{eq}}$({_drive_name(ds0)}$_2$)" if ref_label.startswith("$E_")
                else f"{symbol} at the switch")
     ax_dep.set_ylabel(f"{symbol}(t) - {ref_sym} (dimensionless)")
-    ax_dep.set_title(f"Kovacs effect: departure from {ref_sym} after the switch",
+    ax_dep.set_title(f"Kovacs effect: {symbol} minus {ref_sym}, after the switch",
                      fontsize=10)
     ax_dep.grid(alpha=0.3)
     ax_dep.legend(fontsize=8)
@@ -606,26 +657,39 @@ def _josserand_info(ds, name):
             obs = p["until"].get("observable", obs)
     _require(ds, name, "josserand", variables=[obs, "step_start", "drive", "step"],
              steps=2)
-    drive_v, step_v = _per_replica(ds["drive"]), _per_replica(ds["step"])
-    last = ds.sizes["step"] - 1
-    first, after = drive_v[step_v == 0], drive_v[step_v == last]
-    if first.size == 0 or after.size == 0:
-        raise ValueError(f"{name}: the josserand figure needs output times both before "
-                         f"and after the jump (steps 0 and {last})")
-    return obs, float(first[0]), float(after[0])
+    # the amplitudes from the scene (outputs may start only at the jump), else from the
+    # drive recorded before and after it
+    d = _drive_name(ds)
+    steps = _protocol(ds)
+    ga = gb = None
+    if len(steps) == 1 and steps[0].get("kind") == "amplitude_jump":
+        ga, gb = steps[0].get(f"{d}_a"), steps[0].get(f"{d}_b")
+    elif len(steps) == 2 and all(p.get("kind") == "hold" for p in steps):
+        ga, gb = steps[0].get(d), steps[1].get(d)
+    if ga is None or gb is None:
+        drive_v, step_v = _per_replica(ds["drive"]), _per_replica(ds["step"])
+        last = ds.sizes["step"] - 1
+        first, after = drive_v[step_v == 0], drive_v[step_v == last]
+        if first.size == 0 or after.size == 0:
+            raise ValueError(f"{name}: the josserand figure needs the amplitudes before "
+                             f"and after the jump: the scene has no amplitude_jump step "
+                             f"and there are no output times in both steps 0 and {last}")
+        ga, gb = first[0], after[0]
+    return obs, float(ga), float(gb)
 
 
 def _josserand(items):
     info = [(ds, name, *_josserand_info(ds, name)) for ds, name in items]
     info.sort(key=lambda it: it[3])
     ref = None
-    for i, (ds, _, _, ga, gb) in enumerate(info):
+    for i, (ds, _, _, ga, gb) in enumerate(info if len(info) > 1 else []):
         if np.isclose(ga, gb):
             ref = i
     if ref is None:
         named = [i for i, it in enumerate(info)
                  if "moderate" in str(it[0].attrs.get("scene_name", ""))]
-        ref = named[0] if named else (len(info) // 2 if len(info) > 2 else None)
+        ref = named[0] if named and len(info) > 1 else (
+            len(info) // 2 if len(info) > 2 else None)
     fig = Figure(figsize=(9, 7.5 if ref is not None else 5.5), layout="constrained")
     grid = fig.add_gridspec(2 if ref is not None else 1, 1,
                             height_ratios=[1.0, 0.6] if ref is not None else None)
@@ -634,10 +698,8 @@ def _josserand(items):
     cmap = _cmap("coolwarm")
     curves = []
     for i, (ds, name, obs, ga, gb) in enumerate(info):
-        t = ds["time"].values
-        y = _per_replica(ds[obs])
         ts = _per_replica(ds["step_start"])[:, -1]
-        x, ys = _after_switch(t, y, ts)
+        x, ys = _after_switch(ds, obs)
         if x is None:
             raise ValueError(f"{name}: the josserand figure needs finite {obs!r} values "
                              f"after the jump; there are none")

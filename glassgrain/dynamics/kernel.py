@@ -27,6 +27,11 @@ import numpy as np
 from ..protocol import TriggerError
 
 
+# Triggered holds are checked at the stated tolerance once the system mean is within this
+# many standard errors of the target (see _triggered_hold).
+NOISE_MARGIN = 10.0
+
+
 class ExitReason(enum.IntEnum):
     DONE = 0
     NEED_RANDOM = 1
@@ -354,10 +359,12 @@ def _triggered_hold(sys_, family, schedule, k, t0, lr0, beta, observables, rtol,
     The hold is cut into lockstep intervals [t_a, t_b]; at each t_b the system mean of the
     trigger observable is compared with the target and the hold ends at the first t_b
     where it has been reached. Interval lengths: at most double the previous one, at most
-    half the time a linear extrapolation of the mean needs to reach the target, at least
-    ``rtol`` times the elapsed hold time (the location tolerance), and exactly that once
-    the mean is within five standard errors of the target, where a fluctuation may fire
-    the trigger at any check.
+    a quarter of the time a linear extrapolation of the mean needs to reach the target,
+    at least ``rtol`` times the elapsed hold time (the location tolerance), and exactly
+    that once the mean is within NOISE_MARGIN standard errors of the target. Outside that
+    band a long interval fires only through a fluctuation of more than
+    0.75 * NOISE_MARGIN standard errors, so the bracket exceeds the tolerance with
+    negligible probability (it is returned, so this is checked on every run's output).
     """
     obs = observables[schedule.trigger_observable[k]]
     value = schedule.trigger_target[k]
@@ -376,7 +383,6 @@ def _triggered_hold(sys_, family, schedule, k, t0, lr0, beta, observables, rtol,
     def reached(v):
         return v >= target if rising else v <= target
 
-    noise = float(np.std(sys_.x)) / math.sqrt(sys_.x.size)
     lr0_a, beta_a = np.array([lr0]), np.array([beta])
     min_h = rtol * family.tau0
     h, t, width = min_h, t0, 0.0
@@ -389,14 +395,17 @@ def _triggered_hold(sys_, family, schedule, k, t0, lr0, beta, observables, rtol,
         t_b = min(t + h, t0 + max_duration)
         sys_.advance(np.array([t, t_b]), lr0_a, beta_a, False, report)
         m_new = float(np.mean(sys_.x))
+        # standard error of the system mean: a fluctuation of this size can decorrelate
+        # within one long interval and fire the trigger early in it
+        noise = float(np.std(sys_.x)) / math.sqrt(sys_.x.size)
         width = t_b - t
         floor = max(min_h, rtol * (t_b - t0))
         distance = abs(target - m_new)
         slope = abs(m_new - m) / width
-        if distance < 5.0 * noise:
+        if distance < NOISE_MARGIN * noise:
             h = floor
         elif slope > 0.0:
-            h = max(floor, min(2.0 * width, 0.5 * distance / slope))
+            h = max(floor, min(2.0 * width, 0.25 * distance / slope))
         else:
             h = max(floor, 2.0 * width)
         t, m = t_b, m_new

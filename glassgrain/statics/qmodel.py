@@ -893,6 +893,7 @@ class QModel:
             mask = np.zeros(S, dtype=np.bool_)
 
         snap_slot = np.full(H, -1, dtype=i64)
+        axes = tuple(range(Dm))
         if "weight_correlation" in obs:
             cdepths = obs["weight_correlation"]["depths"]
             for k, dd in enumerate(cdepths):
@@ -946,8 +947,8 @@ class QModel:
             if "weight_correlation" in obs:
                 for k in range(snaps.shape[0]):
                     row = snaps[k].reshape(sshape)
-                    f = np.fft.rfftn(row)
-                    corr_acc[k] += np.fft.irfftn(f * np.conj(f), s=sshape)
+                    f = np.fft.rfftn(row, axes=axes)
+                    corr_acc[k] += np.fft.irfftn(f * np.conj(f), s=sshape, axes=axes)
             if progress is not None:
                 progress(smp + 1, samples)
 
