@@ -14,14 +14,16 @@ from . import observables as obs_registry
 from . import output, rng as rng_mod
 from .dynamics import kernel, master
 from .protocol import TriggerError
-from .scene import SceneError, load_scene
+from .scene import Scene, SceneError, StaticsScene, load_scene
 
 # Keyword overrides of run() and the scene keys they set.
-_RUN_KEYS = ("engine", "replicas", "subsystems", "seed")
+_RUN_KEYS = ("engine", "replicas", "subsystems", "seed", "samples")
 
 
 def choose_engine(scene):
     """(engine, reason): the engine to use for this scene and why."""
+    if isinstance(scene, StaticsScene):
+        return "statics", f"{scene.kind} compute object"
     if scene.run.engine != "auto":
         return scene.run.engine, "as asked"
     kinds = {obs_registry.kind(r.name) for r in scene.run.observables}
@@ -45,7 +47,7 @@ def run(scene, *, overrides=None, progress=None, rng=None, **run_overrides):
     **run_overrides
         ``engine``, ``replicas``, ``subsystems``, ``seed``: shortcuts for ``run.<key>``.
     """
-    if not hasattr(scene, "run"):
+    if not isinstance(scene, (Scene, StaticsScene)):
         scene = load_scene(scene)
     unknown = set(run_overrides) - set(_RUN_KEYS)
     if unknown:
@@ -55,6 +57,8 @@ def run(scene, *, overrides=None, progress=None, rng=None, **run_overrides):
     changes.update({f"run.{k}": v for k, v in run_overrides.items() if v is not None})
     if changes:
         scene = scene.with_overrides(changes)
+    if isinstance(scene, StaticsScene):
+        return _run_statics(scene, rng, progress)
 
     engine, reason = choose_engine(scene)
     family, schedule, spec = scene.family, scene.schedule, scene.run
@@ -157,3 +161,35 @@ def _dataset(scene, engine, reason, root, times, sol, extra_attrs, edges, tw, la
         **extra_attrs,
     }
     return output.make_dataset(variables=variables, coords=coords, attrs=attrs)
+
+
+def _run_statics(scene, rng, progress):
+    """A statics scene: configure, compute, read the compute object's variables (the
+    freud pattern), on the same root SeedSequence and output conventions as dynamics."""
+    root = rng_mod.root_sequence(scene.seed if rng is None else rng)
+    model = scene.model
+    report = None if progress is None else (
+        lambda done, total: progress(done / total, f"{scene.kind}: {done}/{total}"))
+    try:
+        if scene.kind == "scalar_pile":
+            model.compute(observables=tuple(scene.observables))
+        else:
+            model.compute(scene.samples, rng=root, observables=scene.observables,
+                          progress=report)
+    except ValueError as e:
+        raise SceneError(scene.source, "run.observables", str(e)) from None
+    attrs = {
+        # the model's own attributes (scheme, parameters), then the run's provenance
+        **{k: v for k, v in getattr(model, "attrs", {}).items()},
+        "title": scene.title,
+        "source": f"glassgrain statics, {scene.kind}",
+        "scene_name": scene.name,
+        "scene": scene.to_toml(),
+        "engine": "statics",
+        "model_kind": scene.kind,
+        "samples": scene.samples,
+        "seed_entropy": rng_mod.entropy_string(root),
+        "seed_spawn_key": " ".join(str(k) for k in root.spawn_key),
+        "versions": output.versions(),
+    }
+    return output.make_dataset(variables=model.variables, coords=model.coords, attrs=attrs)

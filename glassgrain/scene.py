@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import inspect
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -250,9 +251,119 @@ def _suggest(word, allowed):
     return f' (did you mean "{close[0]}"?)' if close else ""
 
 
+@dataclass(frozen=True)
+class StaticsScene:
+    """A statics scene: a compute object (q-model, continuum model, pile) and its run.
+
+    ``model`` is the configured compute object (validated at load); ``observables`` maps
+    names to option tables, checked by the model's ``parse_observables``.
+    """
+
+    name: str
+    title: str
+    kind: str
+    model: object
+    samples: int
+    seed: int | None
+    observables: dict = field(compare=False)
+    output_path: str
+    source: str = ""
+    table: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def to_toml(self):
+        return dump_toml(self.table)
+
+    def with_overrides(self, overrides):
+        table = copy.deepcopy(self.table)
+        for key, value in overrides.items():
+            set_dotted(table, key, value, self.source)
+        return from_table(table, self.source)
+
+
+def _statics_models():
+    from .statics.continuum import ScalarContinuum, ScalarPile
+    from .statics.qmodel import QModel
+    return {"qmodel": QModel, "scalar_continuum": ScalarContinuum, "scalar_pile": ScalarPile}
+
+
+MODEL_KINDS = ("trap", "qmodel", "scalar_continuum", "scalar_pile")
+
+
+def _parse_statics(top, kind, source):
+    """[model] keys are the compute object's parameters; ``q = { law = ..., ...}`` is the
+    q-model's transmission law; [run] has samples, seed, observables."""
+    from .statics.qmodel import make_law
+    sc = _Fields(top.raw("scene"), "scene", source)
+    name = sc.string("name")
+    title = sc.string("title", name)
+    sc.done()
+    model_raw = top.raw("model")
+    params = {k: v for k, v in model_raw.items() if k != "kind"}
+    cls = _statics_models()[kind]
+
+    def blame(e, prefix):
+        first = str(e).split(" ", 1)[0]
+        path = f"{prefix}.{first}" if first.isidentifier() else prefix
+        raise SceneError(source, path, str(e)) from None
+
+    if "q" in params:
+        if kind != "qmodel":
+            raise SceneError(source, "model.q", "only a qmodel takes a transmission law q")
+        q = params["q"]
+        if not isinstance(q, dict) or not isinstance(q.get("law"), str):
+            raise SceneError(source, "model.q", 'must be a table with a law, e.g. '
+                                                '{ law = "flat" }')
+        try:
+            params["law"] = make_law(q["law"], **{k: v for k, v in q.items() if k != "law"})
+        except (ValueError, TypeError) as e:
+            blame(e, "model.q")
+        del params["q"]
+    allowed = [p for p in inspect.signature(cls).parameters if p != "self"]
+    for key in params:
+        if key not in allowed:
+            raise SceneError(source, f"model.{key}", f"unknown key; allowed here: "
+                             f"{_quoted(['kind', *allowed])}" + _suggest(key, allowed))
+    try:
+        model = cls(**params)
+    except (ValueError, TypeError) as e:
+        blame(e, "model")
+    run = _Fields(top.raw("run"), "run", source)
+    samples = run.integer("samples", 1 if kind == "scalar_pile" else 100, low=1)
+    seed = run.raw("seed", None)
+    if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool) or seed < 0):
+        run.fail("seed", f"must be a non-negative integer, got {seed!r}")
+    raw_obs = run.raw("observables")
+    if not isinstance(raw_obs, list) or not raw_obs:
+        run.fail("observables", "must be a non-empty array of names or tables")
+    observables = {}
+    for i, item in enumerate(raw_obs):
+        item = {"name": item} if isinstance(item, str) else item
+        if not isinstance(item, dict) or not isinstance(item.get("name"), str):
+            run.fail(f"observables[{i}]", "must be a name or a table with a name")
+        observables[item["name"]] = {k: v for k, v in item.items() if k != "name"}
+    try:
+        model.parse_observables(observables)
+    except (ValueError, TypeError) as e:
+        raise SceneError(source, "run.observables", str(e)) from None
+    run.done(["samples", "seed", "observables"])
+    out = _Fields(top.raw("output", {}), "output", source)
+    path = out.string("path", f"{name}.nc")
+    out.done()
+    top.done(["scene", "model", "run", "output"])
+    return StaticsScene(name, title, kind, model, samples, seed, observables, path, source,
+                        top.data)
+
+
 def from_table(table, source=""):
-    """Validate a parsed TOML table into a :class:`Scene`."""
+    """Validate a parsed TOML table into a :class:`Scene` (dynamics) or a
+    :class:`StaticsScene`."""
     top = _Fields(table, "", source)
+    model_table = table.get("model")
+    if isinstance(model_table, dict) and model_table.get("kind") in MODEL_KINDS[1:]:
+        for section in ("scene", "run"):
+            if section not in table:
+                top.fail(section, f"the [{section}] section is missing")
+        return _parse_statics(top, model_table["kind"], source)
     for section in ("scene", "model", "protocol", "run"):
         if section not in table:
             top.fail(section, f"the [{section}] section is missing" if section != "protocol"
@@ -282,7 +393,7 @@ def from_table(table, source=""):
 
 
 def _parse_model(f):
-    f.choice("kind", ("trap",))
+    f.choice("kind", MODEL_KINDS)
     fam_name = f.choice("family", tuple(FAMILIES))
     cls = FAMILIES[fam_name]
     params = {}

@@ -398,7 +398,9 @@ class ScalarContinuum:
         raise ValueError(f"kind must be continuum, scheme, infinite or notes, got {kind!r}")
 
     # compute ----------------------------------------------------------------------------------
-    def _parse(self, observables):
+    def parse_observables(self, observables):
+        """Check an observables request (names or name -> options) and return
+        (observables, x0, force, fit_start); ValueError names what is wrong."""
         known = ("response_mean", "response_width", "diffusion_renormalised", "weight_mean")
         if isinstance(observables, str):
             observables = (observables,)
@@ -449,7 +451,7 @@ class ScalarContinuum:
         if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) \
                 or samples < 1:
             raise ValueError(f"samples must be a positive integer, got {samples!r}")
-        obs, x0, force, fit_start = self._parse(observables)
+        obs, x0, force, fit_start = self.parse_observables(observables)
         root = root_sequence(rng)
         n, h, L = self.n_cells, self.dx, self.width
         x = (np.arange(n) - n // 2) * h
@@ -638,15 +640,23 @@ class ScalarPile:
         """Weight of the pile above the base: rho * c * height^2 (g = 1)."""
         return self.rho * self.c * self.height ** 2
 
-    def compute(self, observables=("profile",)):
-        """Observables: "profile" (w at the base, cell averages), "profile_analytic"
-        (eq. (eps) cell averages, the D0 = 0 solution), "total_weight" (sum of w dx)."""
+    def parse_observables(self, observables):
+        """Check a request (names, or name -> options with no options); return the names."""
         if isinstance(observables, str):
             observables = (observables,)
         known = ("profile", "profile_analytic", "total_weight")
         for k in observables:
             if k not in known:
                 raise ValueError(f"observables: unknown observable {k!r}, allowed {known}")
+            if isinstance(observables, dict) and observables[k]:
+                raise ValueError(f"observables: {k!r} takes no options, got "
+                                 f"{sorted(observables[k])}")
+        return tuple(observables)
+
+    def compute(self, observables=("profile",)):
+        """Observables: "profile" (w at the base, cell averages), "profile_analytic"
+        (eq. (eps) cell averages, the D0 = 0 solution), "total_weight" (sum of w dx)."""
+        observables = self.parse_observables(observables)
         n = 2 * self.n_half
         h = self.dx
         xl = -self.half_width
