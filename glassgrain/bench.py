@@ -3,13 +3,16 @@
 The workload is the tapped-grain trap model of the notes (section "Granular dynamics
 and the trap model"): ``Granular(k=2, phi_max=1, A0=3, A_exponent=1, tau0=1)`` held at
 Gamma = 1 for 1e6 taps from a prior start, <phi>(t) recorded at 61 log-spaced times from
-1 to 1e6 taps; each trap hops about 95 times. Three sections:
+1 to 1e6 taps; each trap hops about 95 times. Sections:
 
 1. kernel throughput (hops per second) of :func:`glassgrain.dynamics.kernel.simulate`
    beside a plain numba Gillespie loop with scalar draws (the design's "75 ns per hop"
    alternative), with a check that both give the same <phi>(t) within statistical error;
 2. master-equation work-precision: wall time against the error reached in <phi>(t);
-3. start-up: a cold numba compile in a fresh process, and a cached CLI run.
+3. start-up: a cold numba compile in a fresh process, and a cached CLI run;
+4. q-model throughput (site updates per second) of
+   :class:`glassgrain.statics.qmodel.QModel` (1+1, N = 2, flat law, one weight histogram)
+   beside a plain NumPy row-by-row loop, with its peak memory against O(width).
 
 Run with ``python -m glassgrain.bench [--quick]`` or ``glassgrain bench [--quick]``.
 Benchmarks are not tests (DESIGN.md): targets are reported as met or not, never asserted.
@@ -28,6 +31,7 @@ import textwrap
 import time
 from pathlib import Path
 from statistics import NormalDist
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -295,6 +299,317 @@ def bench_master(horizon, accuracies, repeats):
               f"(no requested accuracy reached the error)")
 
 
+# -- 2a-2c. work-precision diagrams ------------------------------------------------------
+#
+# Data functions return lists of named tuples (so tests can fit slopes); the print_*
+# functions print a table and write a log-log PNG. Errors are RMS over the output times,
+# sqrt(mean_j (<phi>(t_j) - <phi>_ref(t_j))^2), unless a column says otherwise.
+
+WP_SIZES = (1_000, 10_000, 100_000, 1_000_000)
+WP_SIZES_QUICK = (1_000, 10_000, 100_000)
+WP_MASTER_ACCURACIES = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
+# The master engine's own reference in [2b]: 100 times finer than the finest requested.
+WP_MASTER_REFERENCE_FACTOR = 1e-2
+# Ramp of [2c]: Gamma from RAMP_START to RAMP_STOP over RAMP_TAPS taps, from the prior.
+RAMP_START, RAMP_STOP, RAMP_TAPS = 0.5, 2.0, 1e4
+WP_STAIRS = (2, 4, 8, 16, 32, 64, 128, 256)
+WP_STAIRS_QUICK = (2, 4, 8, 16, 32, 64)
+# Master accuracy of the staircase runs: each stair restarts the geometric step
+# sequence, so a 256-stair run costs about 256 holds; 1e-8 keeps the engine's error
+# well below the staircase differences measured (>= 1e-5 in <phi> up to 256 stairs).
+WP_STAIR_ACCURACY = 1e-8
+WP_STAIR_ACCURACY_QUICK = 1e-7
+
+
+class StochasticPoint(NamedTuple):
+    """One kernel run of [2a]: ``subsystems``, RMS ``error`` of <phi>(t) against the
+    master engine, wall ``seconds``; ``max_error`` the largest |difference|."""
+
+    subsystems: int
+    error: float
+    seconds: float
+    max_error: float
+
+
+class MasterPoint(NamedTuple):
+    """One master solve of [2b]: requested ``accuracy``, RMS ``error`` against the
+    reference solve, wall ``seconds`` (best of the repeats), ``max_error``, and the
+    discretisation the accuracy rule chose."""
+
+    accuracy: float
+    error: float
+    seconds: float
+    max_error: float
+    steps_per_decade: float
+    cells: int
+
+
+class StairPoint(NamedTuple):
+    """One staircase of [2c]: ``n`` stairs, |<phi>_n - <phi>_ref| at the ramp's end
+    (``error_end``) and RMS over the output times (``error_rms``), the reference being
+    the finest staircase; wall ``seconds``; ``phi_end`` = <phi>_n at the end."""
+
+    n: int
+    error_end: float
+    error_rms: float
+    seconds: float
+    phi_end: float
+
+
+def _rms(a, b):
+    return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
+
+
+def fitted_slope(x, y):
+    """Least-squares slope of log y against log x (the order of a work-precision line)."""
+    return float(np.polyfit(np.log(np.asarray(x, float)), np.log(np.asarray(y, float)), 1)[0])
+
+
+def work_precision_stochastic(sizes, *, horizon=FULL_HORIZON, seed=SEED, reference=None,
+                              reference_accuracy=MASTER_REFERENCE):
+    """[2a] Kernel error in <phi>(t) against wall time, over numbers of subsystems.
+
+    Workload: the module's granular hold (Gamma = 1 for ``horizon`` taps, prior start,
+    ``N_TIMES`` log times from 1 to ``horizon``). The error is the RMS over the output
+    times of <phi>_N(t) - <phi>_master(t), the master engine at ``reference_accuracy``
+    (its own error, ~4e-11, is far below the statistical one). For independent
+    subsystems the error is a standard error: it falls as N^(-1/2).
+
+    Parameters
+    ----------
+    sizes : sequence of int
+        Numbers of subsystems.
+    horizon : float
+        Length of the hold in taps.
+    seed : int
+        Root entropy; size N runs on ``child_generator(root_sequence(seed), N)``, so the
+        sizes use independent streams.
+    reference : (N_TIMES,) array, optional
+        <phi>(t) of the master engine, to skip the reference solve.
+
+    Returns
+    -------
+    list of StochasticPoint
+        (subsystems, error, seconds, max_error), one per size; seconds is the wall time
+        of ``kernel.simulate`` (compiled before timing).
+    """
+    schedule, times = _workload(horizon)
+    if reference is None:
+        reference = solve(FAMILY, schedule, times, accuracy=reference_accuracy).mean_state
+    root = rng_mod.root_sequence(seed)
+
+    def run(n):
+        return simulate(FAMILY, schedule, times, subsystems=n, replicas=1,
+                        rng_for_replica=lambda i: rng_mod.child_generator(root, n)
+                        ).mean_state[0]
+
+    run(10)
+    out = []
+    for n in sizes:
+        dt, mean = _timed(lambda: run(int(n)))
+        out.append(StochasticPoint(int(n), _rms(mean, reference), dt,
+                                   float(np.max(np.abs(mean - reference)))))
+    return out
+
+
+def work_precision_master(accuracies, *, horizon=FULL_HORIZON, repeats=1,
+                          reference_factor=WP_MASTER_REFERENCE_FACTOR):
+    """[2b] Master-engine error in <phi>(t) against wall time, over requested accuracies.
+
+    Same workload as [2a]. The reference is the engine itself at ``reference_factor``
+    times the finest requested accuracy; the error is the RMS over the output times.
+    The accuracy rule (master.py) sets steps_per_decade = ceil(0.25 a^(-1/3)) and the
+    panel width ∝ a^(1/8), from the measured orders (time 3.3-4, grid 8): the error
+    should fall about in proportion to the accuracy, and stay below it.
+
+    Returns
+    -------
+    list of MasterPoint
+        (accuracy, error, seconds, max_error, steps_per_decade, cells) per accuracy;
+        seconds is the best of ``repeats`` warm solves.
+    """
+    schedule, times = _workload(horizon)
+    ref = solve(FAMILY, schedule, times,
+                accuracy=min(accuracies) * reference_factor).mean_state
+    out = []
+    for acc in accuracies:
+        dt, sol = _best(lambda: solve(FAMILY, schedule, times, accuracy=acc), repeats)
+        out.append(MasterPoint(float(acc), _rms(sol.mean_state, ref), dt,
+                               float(np.max(np.abs(sol.mean_state - ref))),
+                               float(sol.grid["steps_per_decade"]), int(sol.grid["cells"])))
+    return out
+
+
+def ramp_staircase(n):
+    """The [2c] ramp as ``n`` stairs: Gamma from RAMP_START to RAMP_STOP over RAMP_TAPS
+    taps (``protocol.Staircase``: stair m at start + (stop - start) m / (n - 1), each
+    RAMP_TAPS / n long)."""
+    return protocol.Staircase(RAMP_START, RAMP_STOP, int(n), RAMP_TAPS / n)
+
+
+def staircase_runs(ns, *, accuracy=WP_STAIR_ACCURACY):
+    """Master solves of the [2c] ramp as staircases of ``ns`` stairs, prior start,
+    ``N_TIMES`` log times from 1 to RAMP_TAPS: dict n -> (wall seconds, <phi>(t))."""
+    times = np.geomspace(1.0, RAMP_TAPS, N_TIMES)
+    runs = {}
+    for n in ns:
+        sched = protocol.compile([ramp_staircase(n)])
+        runs[int(n)] = _timed(lambda: solve(FAMILY, sched, times, accuracy=accuracy).mean_state)
+    return runs
+
+
+def work_precision_staircase(ns, *, accuracy=WP_STAIR_ACCURACY, runs=None):
+    """[2c] A linear ramp realised as staircases of ``ns`` stairs, master engine.
+
+    The reference is the finest staircase, max(ns). Each stair differs from the ramp by
+    O(1/n) in Gamma, so <phi>(t) is expected to converge at first order in 1/n;
+    :func:`staircase_orders` estimates the orders from successive differences, which
+    need no reference. ``runs`` (from :func:`staircase_runs`) skips the solves.
+
+    Returns
+    -------
+    list of StairPoint
+        (n, error_end, error_rms, seconds, phi_end) in the order of ``ns``; the finest
+        has zero error by construction.
+    """
+    runs = staircase_runs(ns, accuracy=accuracy) if runs is None else runs
+    ref = runs[max(ns)][1]
+    return [StairPoint(int(n), float(abs(runs[n][1][-1] - ref[-1])), _rms(runs[n][1], ref),
+                       runs[n][0], float(runs[n][1][-1])) for n in ns]
+
+
+def staircase_orders(ns, *, accuracy=WP_STAIR_ACCURACY, runs=None):
+    """Observed orders in 1/n of the staircase ramp from successive differences.
+
+    With d_n = <phi>_n - <phi>_{2n} ~ C n^(-p), the slope of log|d_n| against log n is
+    -p, with no reference needed (Richardson). ``ns`` must double from one to the next.
+
+    Returns
+    -------
+    dict
+        ``p_end`` and ``p_rms``: fitted orders of the end value and of the RMS over
+        time; ``d_end``, ``d_rms``: the differences, for n in ``ns[:-1]``;
+        ``local_end`` and ``local_rms``: log2(|d_n| / |d_2n|) per pair;
+        ``extrapolated_end``: <phi>_nmax + d / (2^p - 1) (Richardson with p_end).
+    """
+    ns = sorted(int(n) for n in ns)
+    if any(b != 2 * a for a, b in zip(ns, ns[1:])):
+        raise ValueError("ns must double from one to the next")
+    runs = staircase_runs(ns, accuracy=accuracy) if runs is None else runs
+    means = {n: runs[n][1] for n in ns}
+    d_end = np.array([abs(means[a][-1] - means[b][-1]) for a, b in zip(ns, ns[1:])])
+    d_rms = np.array([_rms(means[a], means[b]) for a, b in zip(ns, ns[1:])])
+    p_end = -fitted_slope(ns[:-1], d_end)
+    p_rms = -fitted_slope(ns[:-1], d_rms)
+    last = means[ns[-1]][-1] - means[ns[-2]][-1]
+    return {"ns": ns[:-1], "d_end": d_end, "d_rms": d_rms, "p_end": p_end, "p_rms": p_rms,
+            "local_end": np.log2(d_end[:-1] / d_end[1:]),
+            "local_rms": np.log2(d_rms[:-1] / d_rms[1:]),
+            "extrapolated_end": float(means[ns[-1]][-1] + last / (2.0 ** p_end - 1.0))}
+
+
+def _loglog_png(path, series, xlabel, ylabel, title):
+    """Write a log-log figure of ``series`` = [(x, y, label), ...] to ``path`` (Agg canvas,
+    no pyplot state, so the bench never changes the caller's backend)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.0, 4.5))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    for x, y, label in series:
+        ax.loglog(x, y, "o-", label=label)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def print_work_precision(quick, out_dir="."):
+    """Sections [2a]-[2c]: print the three work-precision tables and write their PNGs
+    (``wp_stochastic.png``, ``wp_master.png``, ``wp_staircase.png``) into ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    schedule, times = _workload(FULL_HORIZON)
+    ref = solve(FAMILY, schedule, times, accuracy=MASTER_REFERENCE).mean_state
+    sizes = WP_SIZES_QUICK if quick else WP_SIZES
+
+    print(f"\n[2a] stochastic work-precision: hold Gamma = {GAMMA:g} for {FULL_HORIZON:.0e} "
+          f"taps, prior start, {N_TIMES} log times;\n     error = RMS over the times of "
+          f"<phi>_N - <phi>_master (master accuracy {MASTER_REFERENCE:.0e}); one run, "
+          f"seed {SEED}")
+    pts = work_precision_stochastic(sizes, reference=ref)
+    rows = [[f"{p.subsystems:.0e}", f"{p.error:.3e}", f"{p.error * math.sqrt(p.subsystems):.3f}",
+             f"{p.max_error:.3e}", f"{p.seconds:.3f}"] for p in pts]
+    _table(["subsystems", "rms err", "err*sqrt(N)", "max abs err", "wall s"], rows)
+    slope = fitted_slope([p.subsystems for p in pts], [p.error for p in pts])
+    print(f"     fitted slope d log err / d log N = {slope:.2f} (expected -1/2, one seed: "
+          f"noisy)")
+    f1 = _loglog_png(out_dir / "wp_stochastic.png",
+                     [([p.seconds for p in pts], [p.error for p in pts],
+                       "kernel.simulate, N = " + ", ".join(f"{p.subsystems:.0e}" for p in pts))],
+                     "wall time [s]", "RMS error of <phi>(t)",
+                     f"stochastic engine: granular hold, {FULL_HORIZON:.0e} taps")
+
+    accs = WP_MASTER_ACCURACIES
+    print(f"\n[2b] master work-precision: same workload; error = RMS over the times against "
+          f"its own solve at accuracy {min(accs) * WP_MASTER_REFERENCE_FACTOR:.0e}; best of "
+          f"{REPEATS}")
+    mpts = work_precision_master(accs, repeats=REPEATS)
+    rows = [[f"{p.accuracy:.0e}", f"{p.error:.3e}", f"{p.max_error:.3e}",
+             f"{p.max_error / p.accuracy:.3f}", f"{p.seconds:.4f}",
+             f"{p.steps_per_decade:g}", f"{p.cells}"] for p in mpts]
+    _table(["accuracy", "rms err", "max abs err", "max/acc", "wall s", "steps/decade",
+            "cells"], rows)
+    s_acc = fitted_slope([p.accuracy for p in mpts], [p.error for p in mpts])
+    s_spd = -fitted_slope([p.steps_per_decade for p in mpts], [p.error for p in mpts])
+    print(f"     fitted slope d log err / d log accuracy = {s_acc:.2f} (the rule aims at "
+          f"err ∝ accuracy); order in steps/decade = {s_spd:.2f}\n     (grid refined "
+          f"alongside; time order documented 3.3-4, grid 8)")
+    f2 = _loglog_png(out_dir / "wp_master.png",
+                     [([p.seconds for p in mpts], [p.error for p in mpts],
+                       "master.solve, accuracy " + f"{accs[0]:.0e} .. {accs[-1]:.0e}")],
+                     "wall time [s]", "RMS error of <phi>(t)",
+                     f"master engine: granular hold, {FULL_HORIZON:.0e} taps")
+
+    ns = WP_STAIRS_QUICK if quick else WP_STAIRS
+    acc = WP_STAIR_ACCURACY_QUICK if quick else WP_STAIR_ACCURACY
+    print(f"\n[2c] staircase resolution of a ramp: Gamma {RAMP_START:g} -> {RAMP_STOP:g} over "
+          f"{RAMP_TAPS:.0e} taps in n stairs (protocol.Staircase),\n     prior start, master "
+          f"accuracy {acc:.0e}; error against the finest staircase (n = {max(ns)}); "
+          f"d = <phi>_n - <phi>_2n")
+    runs = staircase_runs(ns, accuracy=acc)
+    spts = work_precision_staircase(ns, runs=runs)
+    orders = staircase_orders(ns, runs=runs)
+    d_end = dict(zip(orders["ns"], orders["d_end"]))
+    d_rms = dict(zip(orders["ns"], orders["d_rms"]))
+    rows = [[f"{p.n}", f"{p.phi_end:.8f}", f"{p.error_end:.3e}", f"{p.error_rms:.3e}",
+             f"{d_end[p.n]:.3e}" if p.n in d_end else "", f"{d_rms[p.n]:.3e}" if p.n in d_rms
+             else "", f"{p.seconds:.3f}"] for p in spts]
+    _table(["stairs", "<phi> at end", "err end", "rms err", "|d| end", "rms d", "wall s"],
+           rows)
+    print(f"     observed order in 1/n (fit of log|d_n| vs log n): end value "
+          f"{orders['p_end']:.2f}, RMS over time {orders['p_rms']:.2f} (expected 1);\n"
+          f"     local orders log2(d_n/d_2n), end: "
+          + " ".join(f"{v:.2f}" for v in orders["local_end"])
+          + "; rms: " + " ".join(f"{v:.2f}" for v in orders["local_rms"])
+          + f"\n     Richardson n -> inf, end: {orders['extrapolated_end']:.8f}")
+    big = spts[:-1]
+    f3 = _loglog_png(out_dir / "wp_staircase.png",
+                     [([p.seconds for p in big], [p.error_end for p in big], "error at ramp end"),
+                      ([p.seconds for p in big], [p.error_rms for p in big],
+                       "RMS error over time")],
+                     "wall time [s]", f"error of <phi> vs {max(ns)} stairs",
+                     f"ramp Gamma {RAMP_START:g}->{RAMP_STOP:g} over {RAMP_TAPS:.0e} taps as "
+                     f"n = {min(ns)}..{max(ns) // 2} stairs")
+    print(f"\n     figures: {f1}, {f2}, {f3}")
+    return {"stochastic": pts, "master": mpts, "staircase": spts, "staircase_orders": orders}
+
+
 # -- 3. start-up -----------------------------------------------------------------------
 
 # Run in a fresh interpreter; prints the import time, the kernel's compile + tiny run, and
@@ -495,7 +810,7 @@ def qmodel_throughput(quick):
           f"displacements = 7 rows, + one block of q's) = O(width),\n    no field stored")
 
 
-def main(quick=False):
+def main(quick=False, out="."):
     """Print the benchmark tables.
 
     Parameters
@@ -503,6 +818,9 @@ def main(quick=False):
     quick : bool
         Small sizes and a 1e4-tap horizon for the kernel and a single cold compile, so
         the whole run takes well under a minute.
+    out : path
+        Folder for the work-precision PNGs (``glassgrain bench`` has no option for it:
+        they go to the current folder; ``python -m glassgrain.bench --out DIR``).
     """
     print(f"glassgrain benchmarks ({'quick' if quick else 'full'} mode)")
     print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs, Python "
@@ -511,11 +829,13 @@ def main(quick=False):
     if quick:
         bench_kernel([1_000, 10_000, 100_000], QUICK_HORIZON, REPEATS)
         bench_master(FULL_HORIZON, MASTER_ACCURACIES, REPEATS)
+        print_work_precision(quick, out)
         bench_startup(1, REPEATS)
         qmodel_throughput(quick)
     else:
         bench_kernel([1_000, 10_000, 100_000, 1_000_000], FULL_HORIZON, REPEATS)
         bench_master(FULL_HORIZON, MASTER_ACCURACIES, REPEATS)
+        print_work_precision(quick, out)
         bench_startup(REPEATS, REPEATS)
         qmodel_throughput(quick)
 
@@ -524,4 +844,6 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(prog="python -m glassgrain.bench",
                                      description="Print kernel and master-engine figures.")
     parser.add_argument("--quick", action="store_true", help="small sizes, under a minute")
-    main(quick=parser.parse_args().quick)
+    parser.add_argument("--out", default=".", help="folder for the PNG figures (default: .)")
+    args = parser.parse_args()
+    main(quick=args.quick, out=args.out)

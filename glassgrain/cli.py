@@ -131,8 +131,34 @@ def _cmd_plot(args, parser):
     try:
         plot.main(args.files, out, args.kind)
     except (OSError, ValueError) as e:
-        raise SceneError(args.files[0], "", str(e)) from None
+        # plot's messages already name the file
+        raise SceneError("", "", str(e)) from None
     print(f"glassgrain: wrote {out}", file=sys.stderr)
+    return 0
+
+
+def _cmd_sweep(args, parser):
+    from . import ensemble
+    params = ensemble.parse_params(args.param)
+    scene = load_scene(args.scene, _overrides(args.set, parser))
+    path = args.output or ensemble.default_output(scene)
+    n = 1
+    for values in params.values():
+        n *= len(values)
+    print(f"glassgrain: {scene.name}: sweep of {n} task{'s' if n != 1 else ''} over "
+          f"{', '.join(params)} ({args.scheduler})", file=sys.stderr)
+    bar = _Progress(sys.stderr)
+    start = time.perf_counter()
+    try:
+        ensemble.sweep(scene, params, executor=args.scheduler, engine=args.engine,
+                       replicas=args.replicas, subsystems=args.subsystems, seed=args.seed,
+                       checkpoint=path + ".checkpoint", output_path=path,
+                       overwrite=args.overwrite, progress=bar,
+                       log=lambda m: print(f"glassgrain: {m}", file=sys.stderr))
+    finally:
+        bar.close()
+    print(f"glassgrain: wrote {path} ({time.perf_counter() - start:.2f} s)",
+          file=sys.stderr)
     return 0
 
 
@@ -181,6 +207,27 @@ def build_parser():
     pl.add_argument("--kind", help="figure kind (default: chosen from the scene)")
     pl.add_argument("--overwrite", action="store_true")
     pl.set_defaults(func=_cmd_plot)
+
+    w = sub.add_parser("sweep", help="run a parameter sweep and write one netCDF file")
+    w.add_argument("scene")
+    w.add_argument("--param", action="append", required=True,
+                   metavar="dotted.key=v1,v2,...",
+                   help="a swept scene value, e.g. --param model.A0=1,2,3; the tasks are "
+                        "the product of all --param values")
+    w.add_argument("-o", "--output",
+                   help="output file (default: the scene's output.path with _sweep)")
+    w.add_argument("--engine", choices=("stochastic", "master", "auto"))
+    w.add_argument("--replicas", type=int)
+    w.add_argument("--subsystems", type=int)
+    w.add_argument("--seed", type=int)
+    w.add_argument("--set", action="append", metavar="dotted.key=value",
+                   help="override a base scene value, as for run")
+    w.add_argument("--scheduler", default="serial",
+                   help="serial (default), local (one process per CPU), local:N, dask (a "
+                        "local dask cluster), dask:N, or a dask scheduler address "
+                        "(tcp://host:8786)")
+    w.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    w.set_defaults(func=_cmd_sweep)
 
     b = sub.add_parser("bench", help="print kernel and master-engine speed figures")
     b.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")

@@ -105,7 +105,7 @@ def _dataset(scene, engine, reason, root, times, sol, extra_attrs, edges, tw, la
     stochastic = engine == "stochastic"
     lead = ("replica",) if stochastic else ()
     variables = obs_registry.to_variables(family, scene.run.observables, times, sol,
-                                          stochastic)
+                                          stochastic, scene.run.times_from_step == 0)
     variables["step_start"] = (lead + ("step",), sol.step_start,
                                {"long_name": "start time of each protocol step",
                                 "units": "1"})

@@ -126,8 +126,9 @@ def dim_name(key):
 
 
 def _value_text(v):
-    """A value as TOML text (how the user would write it)."""
-    return dump_toml({"v": v})[len("v = "):].strip()
+    """A value as inline TOML text (how the user would write it on the command line)."""
+    # inside a table, dump_toml writes arrays of tables inline too
+    return dump_toml({"t": {"v": v}}).split("\n", 1)[1].strip()[len("v = "):]
 
 
 def _label(keys, values):
@@ -204,6 +205,8 @@ def plan(scene, params, *, overrides=None, rng=None, **run_overrides):
     changes = dict(overrides or {})
     changes.update({f"run.{k}": v for k, v in run_overrides.items() if v is not None})
     base = scene.with_overrides(changes) if changes else scene
+    # every task (here and in the workers) is built from the same TOML text
+    base = loads_scene(base.to_toml(), base.source)
     source = base.source
     if not params:
         raise SceneError(source, "--param", "a sweep needs at least one --param key=values")
@@ -295,7 +298,7 @@ def parse_scheduler(spec):
         if kind == "dask":
             _import_distributed()
         return kind, workers, None
-    if "://" in spec or re.fullmatch(r"[\w.\-]+:\d+", spec):
+    if re.fullmatch(r"[a-z]+://\S+", spec):
         _import_distributed()
         return "address", None, spec
     raise SceneError("", "--scheduler", f"must be serial, local, local:N, dask, dask:N or a "
@@ -402,8 +405,8 @@ def _write_json_atomic(data, path):
         raise
 
 
-def _open_checkpoint(p, folder):
-    """Check or create the checkpoint folder; the indices of the tasks already done.
+def _check_checkpoint(p, folder):
+    """The indices of the tasks a checkpoint folder holds; None if there is none yet.
 
     A folder made by another sweep (its manifest differs) is an error, never mixed in.
     Without a given seed, the entropy recorded in a matching manifest is adopted, so
@@ -442,9 +445,12 @@ def _open_checkpoint(p, folder):
     if not os.path.isdir(parent):
         raise SceneError(folder, "", f"cannot make the checkpoint folder: {parent} does "
                                      f"not exist")
+    return None
+
+
+def _make_checkpoint(p, folder):
     os.makedirs(folder, exist_ok=True)
-    _write_json_atomic(p.manifest(), path)
-    return set()
+    _write_json_atomic(p.manifest(), os.path.join(folder, MANIFEST))
 
 
 def _load_task(p, folder, i):
@@ -517,18 +523,26 @@ def sweep(scene, params, *, executor=None, overrides=None, engine=None, replicas
         checkpoint = output_path + ".checkpoint"
     if isinstance(executor, str):
         parse_scheduler(executor)       # a bad spec fails before the checkpoint is made
-    done = set()
+    done = None
     if checkpoint is not None:
         checkpoint = os.fspath(checkpoint)
-        done = _open_checkpoint(p, checkpoint)
+        done = _check_checkpoint(p, checkpoint)
         if log is not None and done:
             log(f"resuming from {checkpoint}: {len(done)} of {len(p)} tasks reused")
 
+    def execute(ex):
+        # the folder is made once the executor is up (a scheduler that cannot be
+        # reached leaves nothing behind)
+        if checkpoint is not None and done is None:
+            _make_checkpoint(p, checkpoint)
+        return _execute(p, ex, done or set(), checkpoint, progress)
+
     if isinstance(executor, str):
         with open_executor(executor) as ex:
-            results = _execute(p, ex, done, checkpoint, progress)
+            results = execute(ex)
     else:
-        results = _execute(p, _as_executor(executor), done, checkpoint, progress)
+        results = execute(_as_executor(executor))
+    done = done or set()
     if checkpoint is not None:
         results = [_load_task(p, checkpoint, i) for i in range(len(p))]
     ds = combine(p, results, reused=len(done))
@@ -618,7 +632,8 @@ def _stack(name, variables, dims, shape, sizes):
 def combine(p, results, reused=0):
     """One Dataset from the tasks' Datasets (in task order); see the module docstring."""
     first = results[0]
-    indexes = [n for n in first.dims if n in first.coords]
+    # (a single run has a coordinate step over time beside its dimension step)
+    indexes = [n for n in first.dims if n in first.indexes]
     names = set(first.variables)
     for i, ds in enumerate(results):
         if set(ds.variables) != names or any(not _same(ds[n].variable, first[n].variable)
@@ -629,9 +644,7 @@ def combine(p, results, reused=0):
     for d in indexes:
         if any(ds.sizes[d] != sizes[d] for ds in results):
             raise RuntimeError(f"sweep tasks differ in the length of {d}")
-    coords, data = {}, {}
-    for name, var in p_sweep_coords(p).items():
-        coords[name] = var
+    coords, data = dict(_sweep_coords(p)), {}
     for n in indexes:
         coords[n] = xr.Variable(first[n].dims, first[n].values, first[n].attrs)
     for name in first.variables:
@@ -687,7 +700,7 @@ def combine(p, results, reused=0):
     return ds
 
 
-def p_sweep_coords(p):
+def _sweep_coords(p):
     out = {}
     for key, dim, vals in zip(p.keys, p.dims, p.values):
         if all(isinstance(v, int) and not isinstance(v, bool) for v in vals):

@@ -50,11 +50,12 @@ def find(requests, name):
     return None
 
 
-def to_variables(family, requests, times, sol, replica_dim):
+def to_variables(family, requests, times, sol, replica_dim, from_start=True):
     """Map an engine solution onto Dataset variables: name -> (dims, values, attrs).
 
     ``sol`` has mean_state, hops, histogram and correlation with a leading replica axis
-    when ``replica_dim`` is set.
+    when ``replica_dim`` is set; ``from_start`` is False when the times count from a
+    later protocol step.
     """
     lead = ("replica",) if replica_dim else ()
     out = {}
@@ -68,7 +69,7 @@ def to_variables(family, requests, times, sol, replica_dim):
             out["hops"] = (lead + ("time",), sol.hops,
                            {"long_name": "cumulative hops per subsystem", "units": "1"})
         elif r.name == "activity":
-            out["activity"] = (lead + ("time",), activity(times, sol.hops),
+            out["activity"] = (lead + ("time",), activity(times, sol.hops, from_start),
                                {"long_name": "hops per subsystem per unit time over the "
                                              "preceding output interval", "units": "1"})
         elif r.name == "histogram":
@@ -84,11 +85,15 @@ def to_variables(family, requests, times, sol, replica_dim):
     return out
 
 
-def activity(times, hops):
-    """Hops per subsystem per unit time over (t_{j-1}, t_j], with t_{-1} = 0."""
+def activity(times, hops, from_start=True):
+    """Hops per subsystem per unit time over (t_{j-1}, t_j], with t_{-1} = 0 when the
+    times count from the protocol's start (hops are 0 there); otherwise the first
+    interval has no start value and is nan."""
     t = np.asarray(times, dtype=float)
     prev_t = np.concatenate([[0.0], t[:-1]])
     h = np.asarray(hops, dtype=float)
-    prev_h = np.concatenate([np.zeros(h.shape[:-1] + (1,)), h[..., :-1]], axis=-1)
+    first = np.zeros(h.shape[:-1] + (1,)) if from_start else np.full(h.shape[:-1] + (1,),
+                                                                      np.nan)
+    prev_h = np.concatenate([first, h[..., :-1]], axis=-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(t > prev_t, (h - prev_h) / (t - prev_t), np.nan)

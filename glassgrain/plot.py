@@ -20,7 +20,9 @@ Kinds of figure (``figure(..., kind=...)``; detected from the scene when not giv
     The Kovacs memory effect (notes, "Slow compaction"): after the switch to T2 at
     t_sw the energy leaves its equilibrium value E_eq(T2) = T2 Tg / (T2 - Tg) and comes
     back; the figure shows E(t) - E_eq(T2) against t - t_sw (log axis), per replica band,
-    next to the whole history.
+    next to the curve as written (the whole history, or from the switch on when the
+    scene's output times count from it) and the drive. Without an equilibrium (the
+    granular family) the reference is the switching value ``reaches``.
 ``josserand``
     Josserand's memory experiment: several preparations (tap at Gamma_a until the density
     reaches rho_0, then at Gamma_b) compared after the jump, density against t - t_sw
@@ -213,7 +215,7 @@ def _require(ds, name, kind, variables=(), attrs=(), steps=None):
     if missing:
         have = ", ".join(sorted(map(str, ds.data_vars))) or "none"
         raise ValueError(f"{name}: the {kind} figure needs {', '.join(map(repr, missing))}"
-                         f" but the Dataset lacks it (its variables: {have})")
+                         f", which the Dataset lacks (its variables: {have})")
     if steps is not None and ds.sizes.get("step", 0) < steps:
         raise ValueError(f"{name}: the {kind} figure needs a protocol with at least "
                          f"{steps} steps (a switch); 'step_start' has "
@@ -371,8 +373,8 @@ def _step_lines(axes, ds, logx, absolute=False):
 
 def _drive_panel(ax, ds, logx, drive=None, where="post", absolute=False):
     """The drive against time as a step plot. By default the ``drive`` coordinate (in
-    force at each output time, held until the next: ``where="post"``); pass the drive
-    in force before each output (:func:`_drive_before`) with ``where="pre"``. The time
+    force at each output time, held until the next: ``where="post"``); ``where="pre"``
+    draws each value over the interval that ends at its output (stair-end outputs). The time
     axis is ``time`` or, with ``absolute``, the time since the protocol start."""
     drive = _per_replica(ds["drive"]) if drive is None else np.atleast_2d(drive)
     t = np.broadcast_to(_absolute_time(ds) if absolute else ds["time"].values,
@@ -395,39 +397,6 @@ def _maybe_log_y(ax, y):
     y = np.asarray(y, dtype=float)
     if lo is not None and np.all(y[np.isfinite(y)] > 0) and hi / lo > 100:
         ax.set_yscale("log")
-
-
-def _drive_before(ds):
-    """(replica, time) drive under which the state at each output time was produced.
-
-    The ``drive`` coordinate is the drive in force *at* t; when an output time falls
-    exactly on a stair boundary (Nowak scenes write at each stair's end) that is already
-    the next stair's value, whereas the density at t was produced by the stair that just
-    ended. The stair bounds are rebuilt from the scene stored in the Dataset and the
-    recorded step starts; without a readable scene the coordinate is used as it is.
-    """
-    drive = _per_replica(ds["drive"])
-    try:
-        from .scene import loads_scene
-        sched = loads_scene(ds.attrs["scene"]).schedule
-    except Exception:          # noqa: BLE001 - an old or foreign scene: use the coordinate
-        return drive
-    starts = _per_replica(ds["step_start"])
-    if starts.shape[-1] != sched.n_steps:
-        return drive
-    t_abs = _absolute_time(ds)
-    out = np.empty_like(drive)
-    for r in range(drive.shape[0]):
-        t = t_abs[r]
-        seg_start = []
-        for s in range(sched.n_steps):
-            d = sched.duration[sched.step == s]
-            offsets = np.concatenate([[0.0], np.cumsum(np.nan_to_num(d[:-1]))])
-            s0 = starts[r, s] if np.isfinite(starts[r, s]) else np.inf
-            seg_start.extend(s0 + offsets)
-        k = np.searchsorted(np.array(seg_start), t, side="left") - 1
-        out[r] = sched.drive[np.clip(k, 0, sched.n_segments - 1)]
-    return out
 
 
 def _after_switch(ds, obs, n_grid=150):
@@ -744,13 +713,14 @@ def _nowak(items):
     ds, name = items[0]
     obs = "density" if "density" in ds.data_vars else (_observables(ds) or ["density"])[0]
     _require(ds, name, "nowak", variables=[obs, "drive", "time"])
-    before = _drive_before(ds)
+    # an output on a stair's end carries that stair's drive (engine convention)
+    before = _per_replica(ds["drive"])
     g = np.nanmean(before, axis=0)
     y = _per_replica(ds[obs])
     with _quiet():
         ym, ys = np.nanmean(y, axis=0), np.nanstd(y, axis=0)
     ok = np.isfinite(ym) & np.isfinite(g)
-    g, ym, ys, t = g[ok], ym[ok], ys[ok], ds["time"].values[ok]
+    g, ym, ys = g[ok], ym[ok], ys[ok]
     if g.size < 2:
         raise ValueError(f"{name}: the nowak figure needs at least two output times")
 

@@ -114,15 +114,16 @@ def test_josserand_memory_master():
 
 
 def test_josserand_memory_stochastic():
-    """Same effects with the stochastic engine: 4 replicas of 2e4 traps; the weak
+    """Same effects with the stochastic engine: 8 replicas of 2e4 traps; the weak
     packing's density dip 10 taps after the jump and the strong packing's lead over the
-    reference are many standard errors (replica spread) from zero."""
-    kw = dict(replicas=4, subsystems=20_000, seed=5,
+    reference are many standard errors (replica spread) from zero: one-sided Student t
+    at p = 1e-3 each (the sign of each effect is the prediction)."""
+    kw = dict(replicas=8, subsystems=20_000, seed=5,
               overrides={"protocol[0].duration": 10.0,
                          "run.times": {"log": [0.01, 10.0, 7], "from_step": 1}})
     weak, moderate, strong = (_josserand(n, "stochastic", **kw).values
                               for n in ("weak", "moderate", "strong"))
-    t_crit = stats.t.ppf(1 - P_FAIL / 2, 3)
+    t_crit = stats.t.ppf(1 - P_FAIL, 7)
 
     def se(a):
         return a.std(ddof=1) / np.sqrt(a.size)

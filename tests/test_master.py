@@ -357,7 +357,8 @@ def test_splitting_a_hold_changes_nothing(family, drive):
     two = master.solve(family, pr.compile([hold(drive, 300.0), hold(drive, 700.0)]), times)
     np.testing.assert_allclose(two.mean_state, one.mean_state, rtol=0, atol=1e-13)
     np.testing.assert_allclose(two.hops, one.hops, rtol=1e-12)
-    assert list(two.step) == [0, 0, 0, 1, 1, 1]
+    # an output on a boundary belongs to the step that ends there
+    assert list(two.step) == [0, 0, 0, 0, 1, 1]
     np.testing.assert_array_equal(two.step_start, [0.0, 300.0])
 
 

@@ -170,15 +170,12 @@ def test_nowak_figure_has_arrows_both_ways(engine):
 
 
 def test_nowak_density_is_paired_with_the_stair_that_produced_it():
-    """Outputs fall on stair ends, where the ``drive`` coordinate already holds the next
-    stair; the figure pairs each density with the drive in force before the output."""
+    """Outputs fall on stair ends; an output on a boundary belongs to the stair that ends
+    there, so the drive coordinate pairs each density with the stair that produced it."""
     ds = dataset("nowak_cycle", "master")
-    before = plot._drive_before(ds)[0]
-    drive = ds["drive"].values
-    low = glassgrain.load_scene(ROOT / "protocols" / "nowak_cycle.toml").table[
-        "protocol"][0]["low"]
-    assert before[0] == pytest.approx(low)
-    np.testing.assert_allclose(before[1:], drive[:-1])
+    scene = glassgrain.load_scene(ROOT / "protocols" / "nowak_cycle.toml")
+    stairs = scene.schedule.drive
+    np.testing.assert_allclose(ds["drive"].values, stairs[:ds.sizes["time"]])
 
 
 # -- aging -----------------------------------------------------------------------------

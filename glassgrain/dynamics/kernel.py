@@ -337,7 +337,11 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
     past = out_t > end[:, None]
     mean = np.where(past, np.nan, np.array(res["mean"]))
     hops = np.where(past, np.nan, np.array(res["hops"]))
-    seg_at = np.array([np.clip(np.searchsorted(bd, ot, side="right") - 1, 0, K - 1)
+    # An output on a segment boundary belongs to the segment that ends there (a stair's
+    # end shows that stair's drive), except at the time origin (t = 0, or the start of
+    # step times_from_step), which belongs to the segment that starts there.
+    seg_at = np.array([np.clip(np.where(ot == bd[first_seg], first_seg,
+                                        np.searchsorted(bd, ot, side="left") - 1), 0, K - 1)
                        for bd, ot in zip(res["bounds"], out_t)])
     drive = np.where(past, np.nan, schedule.drive[seg_at])
     step = np.where(past, -1, schedule.step[seg_at])

@@ -555,7 +555,10 @@ def _integrate(family, grid, schedule, times, *, steps_per_decade, initial_drive
         else:
             t_end = t + float(schedule.duration[k])
             fired = False
-        record(t, k)
+        if k == 0 or (schedule.step[k] == times_from_step and t == step_start[times_from_step]):
+            # outputs at the time origin belong to the segment that starts there; every
+            # other output on a boundary belongs to the segment that ends there
+            record(t, k)
         while t < t_end and not fired:
             age = t - t_anchor
             if age <= 0.0 or not math.isfinite(tau0):
@@ -606,9 +609,8 @@ def _integrate(family, grid, schedule, times, *, steps_per_decade, initial_drive
                 f"max_duration = {schedule.trigger_max_duration[k]:g} at {family.drive} = "
                 f"{drive:g} (last value {obs.from_state_mean(mean):g})")
         realised.append((t_seg, t, k))
+        record(t, k)
     end_time = t
-    # Outputs at exactly the end of the protocol belong to the last segment.
-    record(end_time, realised[-1][2])
     if progress is not None:
         progress(1.0)
 

@@ -662,7 +662,7 @@ class QModel:
     Examples
     --------
     >>> m = QModel(width=64, depth=64).compute(10, rng=1, observables={"weight_mean": {}})
-    >>> m.variables["weight_mean"][1][-1]   # = depth * w0
+    >>> float(m.variables["weight_mean"][1][-1])   # = depth * w0
     64.0
     """
 
@@ -708,7 +708,9 @@ class QModel:
 
     # -- options ---------------------------------------------------------------------------
 
-    def _parse(self, observables):
+    def parse_observables(self, observables):
+        """Check an observables request (name -> options dict) and return it normalised;
+        ValueError messages start with the option's name."""
         if not isinstance(observables, dict) or not observables:
             raise ValueError(f"observables must be a non-empty dict name -> options, got "
                              f"{observables!r}")
@@ -855,7 +857,7 @@ class QModel:
         if not (_is_int(samples) and samples > 0):
             raise ValueError(f"samples must be a positive int, got {samples!r}")
         samples = int(samples)
-        obs = self._parse(observables)
+        obs = self.parse_observables(observables)
         root = rng_mod.root_sequence(rng)
         H, W, S, N, Dm = self.depth, self.width, self.sites, self.neighbours, self.dimension
         spatial = ("x",) if Dm == 1 else ("x", "y")
