@@ -57,12 +57,16 @@ def _cmd_check(args, parser):
     scene = load_scene(args.scene, _overrides(args.set, parser))
     from .engine import choose_engine
     engine, reason = choose_engine(scene)
-    n = len(scene.protocol)
-    print(f"{args.scene}: ok ({scene.family.name} family, {n} protocol "
-          f"entr{'y' if n == 1 else 'ies'}, engine {engine}: {reason})")
-    # the basic steps, numbered as in step_start and times.from_step
-    for i, text in enumerate(scene.schedule.descriptions):
-        print(f"  step {i}: {text}")
+    if hasattr(scene, "protocol"):
+        n = len(scene.protocol)
+        print(f"{args.scene}: ok ({scene.family.name} family, {n} protocol "
+              f"entr{'y' if n == 1 else 'ies'}, engine {engine}: {reason})")
+    else:
+        print(f"{args.scene}: ok ({reason}: {scene.model!r}, {scene.samples} sample(s))")
+    if hasattr(scene, "schedule"):
+        # the basic steps, numbered as in step_start and times.from_step
+        for i, text in enumerate(scene.schedule.descriptions):
+            print(f"  step {i}: {text}")
     return 0
 
 

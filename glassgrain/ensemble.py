@@ -25,7 +25,9 @@ steps) is padded to the longest task: NaN for numbers (integers become floats), 
 for text; the padded variable's ``sweep_padding`` attribute says so. Index coordinates
 (``time``, ``replica``, ``bin``, ``t_w``, ``lag``) and the set of variables must be the
 same in every task: a sweep that changes the engine, the replicas, the output times or
-the observables is refused before it runs (run one sweep per value instead).
+the observables is refused before it runs (run one sweep per value instead); for a
+statics scene, whose axes come from the compute object, a swept value that changes them
+(``model.width``) is refused when the tasks combine (the checkpoint is kept).
 Global attributes of the tasks that agree are kept; those that differ become per-task
 variables ``task_<name>`` over the sweep dimensions; ``task_scene`` always holds each
 task's scene as TOML text and the global ``scene`` the base scene.
@@ -53,7 +55,6 @@ from .scene import SceneError, dump_toml, load_scene, loads_scene, parse_value
 
 CHECKPOINT_FORMAT = "glassgrain sweep checkpoint 1"
 MANIFEST = "manifest.json"
-_RUN_KEYS = ("engine", "replicas", "subsystems", "seed")
 # Keys a sweep cannot vary: the seeds come from the sweep's root, the output from -o.
 _FORBIDDEN = {"run.seed": "each task's seed is spawned from the sweep's root seed "
                           "(set it with --seed or run.seed)",
@@ -196,8 +197,9 @@ def plan(scene, params, *, overrides=None, rng=None, **run_overrides):
     SceneError
         Naming ``--param <key>=<value>`` (or the combination of values) and the field.
     """
-    if not hasattr(scene, "run"):
+    if not hasattr(scene, "with_overrides"):
         scene = load_scene(scene)
+    from .engine import _RUN_KEYS
     unknown = set(run_overrides) - set(_RUN_KEYS)
     if unknown:
         raise TypeError(f"unknown override(s) {sorted(unknown)}; use overrides= for "
@@ -245,9 +247,10 @@ def plan(scene, params, *, overrides=None, rng=None, **run_overrides):
         except SceneError as e:
             raise _blame(e, "--param " + _label(keys, combo)) from None
     _check_layout(base, keys, values, task_scenes)
+    seed = _seed_of(base)
     p = Plan(base, keys, values, task_scenes, seed_given=(rng is not None or
-                                                          base.run.seed is not None))
-    p.root = rng_mod.root_sequence(base.run.seed if rng is None else rng)
+                                                          seed is not None))
+    p.root = rng_mod.root_sequence(seed if rng is None else rng)
     return p
 
 
@@ -257,9 +260,18 @@ def _blame(e, where):
     return SceneError(e.source, where, message)
 
 
+def _seed_of(scene):
+    return scene.run.seed if hasattr(scene, "run") else scene.seed
+
+
 def _layout(scene):
+    """What fixes a task's axes and variables, as far as the scene tells before running
+    (a statics model's geometry is checked again when the tasks combine)."""
     from .engine import choose_engine
     engine = choose_engine(scene)[0]
+    if not hasattr(scene, "run"):
+        return {"engine": engine, "model kind": scene.kind,
+                "observables": repr(scene.observables)}
     r = scene.run
     return {"engine": engine, "family": scene.family.name,
             "replicas": r.replicas if engine == "stochastic" else None,
@@ -547,7 +559,11 @@ def sweep(scene, params, *, executor=None, overrides=None, engine=None, replicas
         results = [_load_task(p, checkpoint, i) for i in range(len(p))]
     ds = combine(p, results, reused=len(done))
     if output_path is not None:
-        output.write_netcdf(ds, output_path, overwrite=overwrite)
+        try:
+            output.write_netcdf(ds, output_path, overwrite=overwrite)
+        except PermissionError as e:
+            raise SceneError(p.base.source, "", f"cannot write {output_path}: "
+                                                f"{e.strerror}") from None
         if checkpoint is not None:
             shutil.rmtree(checkpoint, ignore_errors=True)
     return ds
@@ -638,12 +654,16 @@ def combine(p, results, reused=0):
     for i, ds in enumerate(results):
         if set(ds.variables) != names or any(not _same(ds[n].variable, first[n].variable)
                                              for n in indexes if n in ds.dims):
-            raise RuntimeError(f"sweep task {i} ({p.label(i)}) has different axes or "
-                               f"variables than task 0; cannot combine")
+            raise SceneError(p.base.source, "--param " + ", ".join(p.keys),
+                             f"task {i} ({p.label(i)}) has other axes or variables than "
+                             f"task 0 ({p.label(0)}); the tasks of a sweep must share "
+                             f"them: run one sweep per value instead")
     sizes = {d: max(ds.sizes.get(d, 0) for ds in results) for d in first.dims}
     for d in indexes:
         if any(ds.sizes[d] != sizes[d] for ds in results):
-            raise RuntimeError(f"sweep tasks differ in the length of {d}")
+            raise SceneError(p.base.source, "--param " + ", ".join(p.keys),
+                             f"the tasks differ in the length of {d}; the tasks of a "
+                             f"sweep must share their axes")
     coords, data = dict(_sweep_coords(p)), {}
     for n in indexes:
         coords[n] = xr.Variable(first[n].dims, first[n].values, first[n].attrs)

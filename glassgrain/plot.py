@@ -49,7 +49,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import FancyArrowPatch
 
-KINDS = ("compaction", "kovacs", "josserand", "nowak", "aging", "generic")
+KINDS = ("compaction", "kovacs", "josserand", "nowak", "aging", "statics", "generic")
 
 # Variables that are not observables against time.
 _NOT_OBSERVABLES = {"step_start", "switch_bracket", "histogram", "correlation"}
@@ -194,6 +194,8 @@ def _protocol(ds):
 
 
 def _kind_of(ds):
+    if ds.attrs.get("engine") == "statics":
+        return "statics"
     kinds = {p.get("kind") for p in _protocol(ds)}
     name = str(ds.attrs.get("scene_name", "")).lower()
     if "kovacs" in kinds or "kovacs" in name:
@@ -807,7 +809,102 @@ def _aging(items):
     return fig
 
 
+def _statics(items):
+    """Statics: one panel per observable group (weight distribution against u = w/<w>
+    with the Gamma(N) law of the flat measure; moments, centroid wandering and
+    participation against depth on log axes; response profiles; the pile profile)."""
+    ds, name = items[0]
+    model = _scene(ds).get("model", {})
+    panels = []
+    if "weight_pdf" in ds:
+        panels.append("pdf")
+    if any(v in ds for v in ("weight_moment", "centroid_var", "participation",
+                             "response_width")):
+        panels.append("depth")
+    if "response_mean" in ds:
+        panels.append("response")
+    if "profile" in ds:
+        panels.append("profile")
+    if not panels:
+        raise ValueError(f"{name}: the statics figure needs one of weight_pdf, "
+                         f"weight_moment, centroid_var, participation, response_mean or "
+                         f"profile; the Dataset has {sorted(ds.data_vars)}")
+    fig = Figure(figsize=(5.5 * len(panels), 4.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(panels)))
+    for ax, panel in zip(axes, panels):
+        if panel == "pdf":
+            u = ds["w_bin"].values
+            # geometric bins (spacing = "log", the power-law case) get log-log axes
+            log = u.min() > 0 and np.allclose(np.diff(np.log(u)), np.log(u[1] / u[0]))
+            cmap = _cmap("viridis")
+            depths = ds["weight_pdf"].dims[0]
+            for i, d in enumerate(ds[depths].values):
+                ax.plot(u, ds["weight_pdf"].isel({depths: i}).values, "o-", ms=3,
+                        color=cmap(i / max(ds.sizes[depths] - 1, 1) * 0.9),
+                        label=f"depth {d:g}")
+            law = model.get("q", {}).get("law")
+            n = int(model.get("neighbours", 2))
+            if law == "flat" and int(model.get("dimension", 1)) == 1:
+                from scipy import stats
+                ax.plot(u, stats.gamma.pdf(u, n, scale=1.0 / n), "k--",
+                        label=f"Gamma({n}): flat-measure limit")
+            ax.set_xlabel(r"$u = w / \langle w \rangle$")
+            ax.set_ylabel("probability density of u")
+            if log:
+                ax.set_xscale("log")
+                ax.set_yscale("log")
+            else:
+                ax.set_yscale("log")
+            ax.set_title("weight distribution", fontsize=10)
+        elif panel == "depth":
+            for v in ("weight_moment", "centroid_var", "participation", "response_width"):
+                if v not in ds:
+                    continue
+                da = ds[v]
+                if "order" in da.dims:
+                    for o in ds["order"].values:
+                        ax.plot(da["depth"], da.sel(order=o), label=f"<w^{o:g}>")
+                else:
+                    x = da[da.dims[0]].values
+                    ax.plot(x, da.values, label=v.replace("_", " "))
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("depth")
+            ax.set_title("against depth", fontsize=10)
+        elif panel == "response":
+            r = ds["response_mean"]
+            dim = r.dims[0]
+            idx = np.unique(np.geomspace(1, r.sizes[dim], 5).astype(int) - 1)
+            cmap = _cmap("plasma")
+            for n_, i in enumerate(idx):
+                ax.plot(r[r.dims[1]], r.isel({dim: i}).values,
+                        color=cmap(n_ / max(len(idx) - 1, 1) * 0.9),
+                        label=f"{dim} {float(r[dim][i]):g}")
+            last = r.isel({dim: idx[-1]}).values
+            xs = r[r.dims[1]].values[last > 1e-3 * np.nanmax(last)]
+            if xs.size:
+                pad = 0.1 * (xs.max() - xs.min() + 1)
+                ax.set_xlim(xs.min() - pad, xs.max() + pad)
+            ax.set_xlabel(r.dims[1])
+            ax.set_ylabel("mean response to a point overload")
+            ax.set_title("disorder-averaged response", fontsize=10)
+        else:
+            x = ds["x"].values
+            ax.plot(x, ds["profile"].values, label="profile")
+            if "profile_analytic" in ds:
+                ax.plot(x, ds["profile_analytic"].values, "k--",
+                        label="piecewise-linear solution (D0 = 0)")
+            ax.set_xlabel("x (distance from the pile axis)")
+            ax.set_ylabel("weight w at the base")
+            ax.set_title("weight under the pile: the dip of the arches", fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(str(ds.attrs.get("title", name)), fontsize=11)
+    return fig
+
+
 _BUILDERS = {
+    "statics": _statics,
     "generic": _generic,
     "compaction": lambda items: _generic(items, "compaction"),
     "kovacs": _kovacs,

@@ -262,13 +262,13 @@ class StaticsScene:
     name: str
     title: str
     kind: str
-    model: object
-    samples: int
-    seed: int | None
-    observables: dict = field(compare=False)
-    output_path: str
-    source: str = ""
-    table: dict = field(default_factory=dict, compare=False, repr=False)
+    model: object = field(compare=False)    # compared through the table it came from
+    samples: int = 1
+    seed: int | None = None
+    observables: dict = field(default_factory=dict, compare=False)
+    output_path: str = ""
+    source: str = field(default="", compare=False)
+    table: dict = field(default_factory=dict, repr=False)
 
     def to_toml(self):
         return dump_toml(self.table)
@@ -301,8 +301,13 @@ def _parse_statics(top, kind, source):
     params = {k: v for k, v in model_raw.items() if k != "kind"}
     cls = _statics_models()[kind]
 
+    law_keys = set(params.get("q", {})) if isinstance(params.get("q"), dict) else set()
+
     def blame(e, prefix):
+        # messages start with the parameter's name; a law's parameter lives in model.q
         first = str(e).split(" ", 1)[0]
+        if first in law_keys:
+            prefix = "model.q"
         path = f"{prefix}.{first}" if first.isidentifier() else prefix
         raise SceneError(source, path, str(e)) from None
 

@@ -20,7 +20,9 @@ import glassgrain  # noqa: E402
 from glassgrain import plot  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-PROTOCOLS = sorted((ROOT / "protocols").glob("*.toml"))
+from conftest import DYNAMICS_SCENES
+
+PROTOCOLS = DYNAMICS_SCENES       # the trap-model scenes; statics: test_statics_scenes.py
 IDS = [p.stem for p in PROTOCOLS]
 ENGINES = ("master", "stochastic")
 

@@ -17,7 +17,9 @@ from glassgrain.protocol import (AmplitudeJump, Hold, Kovacs, NowakCycle, Stairc
                                  compile, expand)
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-PROTOCOLS = sorted((ROOT / "protocols").glob("*.toml"))
+from conftest import DYNAMICS_SCENES
+
+PROTOCOLS = DYNAMICS_SCENES       # the trap-model scenes; statics: test_statics_scenes.py
 IDS = [p.stem for p in PROTOCOLS]
 
 HAVE_MASTER = importlib.util.find_spec("glassgrain.dynamics.master") is not None

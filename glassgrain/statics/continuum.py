@@ -398,6 +398,11 @@ class ScalarContinuum:
         raise ValueError(f"kind must be continuum, scheme, infinite or notes, got {kind!r}")
 
     # compute ----------------------------------------------------------------------------------
+    def __repr__(self):
+        return (f"ScalarContinuum(D0={self.D0!r}, sigma={self.sigma!r}, "
+                f"correlation_length={self.correlation_length!r}, reading={self.reading!r}, "
+                f"width={self.width!r}, depth={self.depth!r}, dx={self.dx!r})")
+
     def parse_observables(self, observables):
         """Check an observables request (names or name -> options) and return
         (observables, x0, force, fit_start); ValueError names what is wrong."""
@@ -634,6 +639,10 @@ class ScalarPile:
         self.variables = {}
         self.coords = {}
         self.attrs = {}
+
+    def __repr__(self):
+        return (f"ScalarPile(V0={self.V0!r}, c={self.c!r}, D0={self.D0!r}, "
+                f"height={self.height!r}, rho={self.rho!r}, dx={self.dx!r})")
 
     @property
     def pile_weight(self):
