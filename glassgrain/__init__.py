@@ -14,6 +14,7 @@ from .dynamics.kernel import simulate
 from .dynamics.master import solve
 from .dynamics.trap import Glass, Granular
 from .engine import choose_engine, run
+from .ensemble import sweep
 from .output import write_netcdf
 from .protocol import Hold, NowakCycle, Staircase, Trigger, TriggerError
 from .scene import Scene, SceneError, load_scene, loads_scene
@@ -23,5 +24,5 @@ __version__ = "0.1.0"
 __all__ = [
     "Glass", "Granular", "Hold", "NowakCycle", "Scene", "SceneError", "Staircase",
     "Trigger", "TriggerError", "choose_engine", "load_scene", "loads_scene", "run",
-    "simulate", "solve", "write_netcdf",
+    "simulate", "solve", "sweep", "write_netcdf",
 ]
