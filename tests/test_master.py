@@ -366,8 +366,9 @@ def test_outputs_after_end_and_drive_coordinates():
     sched = pr.compile([hold(0.5, 10.0), hold(2.0, 10.0)])
     times = np.array([0.0, 5.0, 10.0, 20.0, 25.0])
     sol = master.solve(GLASS, sched, times)
-    np.testing.assert_array_equal(sol.drive[:4], [0.5, 0.5, 2.0, 2.0])
-    np.testing.assert_array_equal(sol.step, [0, 0, 1, 1, -1])
+    # the output at t = 10 lies on the boundary: it belongs to the step that ends there
+    np.testing.assert_array_equal(sol.drive[:4], [0.5, 0.5, 0.5, 2.0])
+    np.testing.assert_array_equal(sol.step, [0, 0, 0, 1, -1])
     assert np.isnan(sol.drive[4]) and np.isnan(sol.mean_state[4]) and np.isnan(sol.hops[4])
     assert sol.end_time == 20.0 and sol.mean_state[0] == pytest.approx(GLASS.Tg, abs=1e-7)
     assert all(isinstance(v, (int, float)) for v in sol.grid.values())
