@@ -280,7 +280,7 @@ def test_takayasu_sampler(N):
     np.testing.assert_array_equal(q.sum(axis=1), 1.0)
     counts = q.sum(axis=0)
     assert stats.chisquare(counts).pvalue > P_FALSE
-    with pytest.raises(NotImplementedError):
+    with pytest.raises(ValueError, match="no density"):
         Takayasu().density(0.5)
 
 

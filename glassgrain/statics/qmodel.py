@@ -48,6 +48,7 @@ row-by-row reference lives in tests/test_qmodel.py.
 
 from __future__ import annotations
 
+import abc
 import math
 from dataclasses import dataclass
 
@@ -115,7 +116,7 @@ def _cap_fraction(M, c):
     return np.clip(out, 0.0, 1.0)
 
 
-class Law:
+class Law(abc.ABC):
     """Base of the transmission laws: the distribution of one grain's N fractions q.
 
     Subclasses implement ``_draw(rng, n, N)``, returning the q's component-major, as an
@@ -147,11 +148,13 @@ class Law:
         """Raise ValueError if the law cannot be used with N neighbours."""
 
     def density(self, q, N=2):
-        """Density of one component q_1 of the fractions (the marginal law)."""
-        raise NotImplementedError(f"the {self.name} law has no density")
+        """Density of one component q_1 of the fractions (the marginal law); laws with
+        atoms (Takayasu: q is 0 or 1) have none and raise ValueError."""
+        raise ValueError(f"the {self.name} law has no density: its fractions are atoms")
 
-    def _draw(self, rng, n, N):  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _draw(self, rng, n, N):
+        """The q's component-major: (N, n), or (1, n) holding q_1 alone for N = 2."""
 
     def params(self):
         """The law's parameters as a dict (for output attributes)."""
