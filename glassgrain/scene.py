@@ -22,6 +22,12 @@ from .observables import ObservableRequest
 from .protocol import AmplitudeJump, Hold, Kovacs, NowakCycle, Staircase, Trigger, compile, expand
 
 ENGINES = ("stochastic", "master", "auto")
+
+# Magnitudes the engines handle: beyond these, rates exp(+-A/phi), exp(E/T) and grids
+# overflow or take forever, so a scene asking for them is rejected here.
+MAGNITUDE = (1e-100, 1e100)
+# Largest counts (stairs, output times, bins, ...): memory and run time stay bounded.
+MAX_COUNT = 10**6
 _REQUIRED = object()
 
 
@@ -190,7 +196,7 @@ class _Fields:
             return v
         return _check_number(v, self, key, low, low_open, high)
 
-    def integer(self, key, default=_REQUIRED, low=None):
+    def integer(self, key, default=_REQUIRED, low=None, high=MAX_COUNT):
         v = self.raw(key, default)
         if v is default and default is not _REQUIRED:
             return v
@@ -198,6 +204,8 @@ class _Fields:
             self.fail(key, f"must be an integer, got {_typename(v)} {v!r}")
         if low is not None and v < low:
             self.fail(key, f"must be >= {low}, got {v}")
+        if high is not None and v > high:
+            self.fail(key, f"must be <= {high}, got {v}")
         return v
 
     def choice(self, key, allowed, default=_REQUIRED):
@@ -227,9 +235,15 @@ class _Fields:
 def _check_number(v, fields, key, low=None, low_open=True, high=None):
     if not isinstance(v, (int, float)) or isinstance(v, bool):
         fields.fail(key, f"must be a number, got {_typename(v)} {v!r}")
+    if isinstance(v, int) and abs(v) > MAGNITUDE[1]:
+        fields.fail(key, f"must be a number of magnitude {MAGNITUDE[0]:g} to "
+                         f"{MAGNITUDE[1]:g}, got {v!r}")
     v = float(v)
     if not math.isfinite(v):
         fields.fail(key, f"must be a finite number, got {v!r}")
+    if v != 0 and not MAGNITUDE[0] <= abs(v) <= MAGNITUDE[1]:
+        fields.fail(key, f"must be 0 or of magnitude {MAGNITUDE[0]:g} to {MAGNITUDE[1]:g}, "
+                         f"got {v!r}")
     if low is not None and (v <= low if low_open else v < low):
         fields.fail(key, f"must be {'>' if low_open else '>='} {low:g}, got {v:g}")
     if high is not None and v > high:
@@ -415,6 +429,16 @@ def _parse_model(f):
         raise SceneError(f.source, f.where(bad) if bad in names else f.path, str(e)) from None
 
 
+def _drive_value(f, key, family):
+    """A drive value (T, Gamma, a staircase's from/to, ...), checked by the family."""
+    value = f.number(key, low=0.0)
+    try:
+        family.validate_drive(value)
+    except ValueError as e:
+        f.fail(key, str(e))
+    return value
+
+
 def _drive(f, family, required=True):
     """The drive value of a step or state, named by the family (T or Gamma)."""
     others = [c.drive for c in FAMILIES.values() if c.drive != family.drive]
@@ -425,7 +449,7 @@ def _drive(f, family, required=True):
         if required:
             f.fail(family.drive, f"is required (the drive of the {family.name} family)")
         return None
-    return f.number(family.drive, low=0.0)
+    return _drive_value(f, family.drive, family)
 
 
 def _parse_initial(raw, family, source):
@@ -467,14 +491,14 @@ def _parse_step(f, family):
         f.done(["kind", family.drive, "duration", "until"])
         return step
     if kind == "staircase":
-        start = f.number("from", low=0.0)
-        stop = f.number("to", low=0.0)
+        start = _drive_value(f, "from", family)
+        stop = _drive_value(f, "to", family)
         n = f.integer("n", low=1)
         duration = f.number("duration", low=0.0)
         f.done(["kind", "from", "to", "n", "duration"])
         return Staircase(start, stop, n, duration)
-    low = f.number("low", low=0.0)
-    high = f.number("high", low=0.0)
+    low = _drive_value(f, "low", family)
+    high = _drive_value(f, "high", family)
     if high <= low:
         f.fail("high", f"must be > low = {low:g}, got {high:g}")
     n = f.integer("n", low=2)
@@ -487,9 +511,9 @@ def _parse_step(f, family):
 def _parse_amplitude_jump(f, family):
     """Josserand: ``<drive>_a`` until the trigger fires, then ``<drive>_b`` for duration."""
     a, b = f"{family.drive}_a", f"{family.drive}_b"
-    prepare = f.number(a, low=0.0)
+    prepare = _drive_value(f, a, family)
     until = _parse_trigger(_Fields(f.raw("until"), f.where("until"), f.source), family)
-    then = f.number(b, low=0.0)
+    then = _drive_value(f, b, family)
     duration = f.number("duration", low=0.0)
     f.done(["kind", a, "until", b, "duration"])
     return AmplitudeJump(prepare, until, then, duration)
@@ -502,8 +526,8 @@ def _parse_kovacs(f, family):
     d0, d1, d2 = (f"{family.drive}{i}" for i in range(3))
     means = family.mean_observables()
     observable = f.choice("observable", tuple(means), next(iter(means)))
-    t1 = f.number(d1, low=0.0)
-    t2 = f.number(d2, low=0.0)
+    t1 = _drive_value(f, d1, family)
+    t2 = _drive_value(f, d2, family)
     eq = family.equilibrium_mean_state(t2)
     if f.has("reaches"):
         target = f.number("reaches")
@@ -516,7 +540,7 @@ def _parse_kovacs(f, family):
     duration = f.number("duration", low=0.0)
     t0 = equilibrate = None
     if f.has(d0) or f.has("equilibrate"):
-        t0 = f.number(d0, low=0.0)
+        t0 = _drive_value(f, d0, family)
         equilibrate = f.number("equilibrate", low=0.0)
     max_duration = f.number("max_duration", Trigger.max_duration, low=0.0)
     f.done(["kind", "observable", d0, "equilibrate", d1, d2, "reaches", "duration",
@@ -582,12 +606,14 @@ def _spacing(raw, f, key, low=0.0):
     if not isinstance(spec, list) or not spec:
         g.fail(kind, "must be a non-empty array")
     if kind == "values":
+        if len(spec) > MAX_COUNT:
+            g.fail(kind, f"at most {MAX_COUNT} values")
         vals = np.array([_check_number(v, g, f"{kind}[{i}]", low, False)
                          for i, v in enumerate(spec)])
     else:
         if len(spec) != 3 or not isinstance(spec[2], int) or isinstance(spec[2], bool) \
-                or spec[2] < 1:
-            g.fail(kind, "must be [first, last, n] with an integer n >= 1")
+                or not 1 <= spec[2] <= MAX_COUNT:
+            g.fail(kind, f"must be [first, last, n] with an integer n from 1 to {MAX_COUNT}")
         a = _check_number(spec[0], g, f"{kind}[0]", low if kind == "linear" else 0.0,
                           kind == "log")
         b = _check_number(spec[1], g, f"{kind}[1]", a, False)
@@ -599,7 +625,7 @@ def _spacing(raw, f, key, low=0.0):
 
 def _parse_run(f, family, schedule):
     engine = f.choice("engine", ENGINES, "auto")
-    subsystems = f.integer("subsystems", 10_000, low=1)
+    subsystems = f.integer("subsystems", 10_000, low=1, high=10**9)
     replicas = f.integer("replicas", 1, low=1)
     seed = f.raw("seed", None)
     if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool) or seed < 0):
@@ -622,7 +648,7 @@ def _parse_run(f, family, schedule):
             f.fail("times", f"the last output time {start + times[-1]:g} is after the "
                             f"protocol's end {end:g}")
     trigger_rtol = f.number("trigger_rtol", 1e-3, low=0.0, high=0.1)
-    accuracy = f.number("accuracy", 1e-6, low=0.0, high=0.1)
+    accuracy = f.number("accuracy", 1e-6, low=1e-12, low_open=False, high=0.1)
     raw_obs = f.raw("observables")
     if not isinstance(raw_obs, list) or not raw_obs:
         f.fail("observables", "must be a non-empty array of names or tables")
@@ -651,13 +677,15 @@ def _parse_observable(item, f, key, family):
             if len(edges) < 2:
                 g.fail("edges", "needs at least two edges")
         else:
-            bins = g.integer("bins", 50, low=1)
+            bins = g.integer("bins", 50, low=1, high=10**5)
             lo, hi = family.default_histogram_range()
             rng = g.raw("range", [lo, hi])
             if not isinstance(rng, list) or len(rng) != 2:
                 g.fail("range", "must be [low, high]")
             lo = _check_number(rng[0], g, "range[0]")
             hi = _check_number(rng[1], g, "range[1]", lo, True)
+            if not math.isfinite(hi - lo):
+                g.fail("range", f"is too wide to cut into bins: [{lo:g}, {hi:g}]")
             edges = tuple(np.linspace(lo, hi, bins + 1))
         g.done(["name", "bins", "range", "edges"])
         return ObservableRequest(name, edges=tuple(edges))

@@ -391,9 +391,10 @@ def test_round_trip_string_escapes(title):
 
 
 def test_round_trip_large_seed_and_tiny_floats():
+    # (numbers are refused beyond magnitudes 1e-100..1e100: tiny but valid ones here)
     scene = loads_scene(GLASS, "g.toml").with_overrides(
-        {"run.seed": 2**127 + 5, "protocol[0].duration": 1e-300,
-         "run.times": {"values": [1e-301, 20.0]}})
+        {"run.seed": 2**127 + 5, "protocol[0].duration": 1.2345678901234567e-90,
+         "run.times": {"values": [1.1e-91, 20.0]}})
     assert loads_scene(scene.to_toml(), "g.toml") == scene
 
 
@@ -495,3 +496,19 @@ def test_check_shipped_scene_subprocess():
 def test_shipped_protocols_exist():
     names = {p.stem for p in PROTOCOLS}
     assert len(PROTOCOLS) >= 5, names
+
+
+# -- magnitudes and counts the engines cannot take are refused at the boundary --------
+
+@pytest.mark.parametrize("change, field", [
+    ({"model.Tg": 1e300}, "model.Tg"),
+    ({"protocol[0].T": 1e-200}, "protocol[0].T"),
+    ({"protocol[0].T": 1e-5}, "protocol[0].T"),          # Tg/T = 1e5: every trap frozen
+    ({"run.accuracy": 1e-20}, "run.accuracy"),
+    ({"run.subsystems": 10**12}, "run.subsystems"),
+    ({"run.times": {"log": [0.1, 10.0, 10**9]}}, "run.times.log"),
+], ids=["Tg-huge", "T-tiny", "T-over-Tg", "accuracy", "subsystems", "times-count"])
+def test_out_of_range_values_are_refused(change, field):
+    with pytest.raises(SceneError) as err:
+        loads_scene(GLASS, "g.toml").with_overrides(change)
+    assert err.value.path == field

@@ -104,10 +104,26 @@ class TrapFamily(abc.ABC):
         lr0, beta = self.rate_coefficients(drive)
         return lr0 - beta * np.asarray(b, dtype=float)
 
+    # The dimensionless barrier scale beta * (typical barrier) of any drive must lie in
+    # this range: beyond it every trap is frozen or every trap is free, and the engines'
+    # grids (master) or hop counts (kernel) leave their tested range.
+    BARRIER_RANGE = (1e-3, 1e4)
+
     def validate_drive(self, drive):
-        """Raise ValueError unless the drive value is allowed for this family."""
+        """Raise ValueError unless the drive value is allowed for this family: > 0, and
+        beta(drive) times the prior's typical barrier within BARRIER_RANGE."""
         if not (isinstance(drive, (int, float)) and math.isfinite(drive) and drive > 0):
             raise ValueError(f"{self.drive} must be a finite number > 0, got {drive!r}")
+        scale = self.rate_coefficients(drive)[1] * self.typical_barrier()
+        lo, hi = self.BARRIER_RANGE
+        if not lo <= scale <= hi:
+            raise ValueError(f"{self.drive} = {drive:g} gives a barrier scale "
+                             f"{self.barrier_scale_name} = {scale:g}, outside the supported "
+                             f"{lo:g} to {hi:g}")
+
+    @abc.abstractmethod
+    def typical_barrier(self):
+        """The prior's barrier scale (Tg for the glass, 1/phi_max for grains)."""
 
     def equilibrium_mean_state(self, drive):
         """<x> in equilibrium at this drive, or None where there is no equilibrium."""
@@ -154,8 +170,13 @@ class Glass(TrapFamily):
         _positive(self, "Tg")
         _positive(self, "tau0")
 
+    barrier_scale_name: ClassVar[str] = "Tg/T"
+
     def rate_coefficients(self, drive):
         return -math.log(self.tau0), 1.0 / drive
+
+    def typical_barrier(self):
+        return self.Tg
 
     def barrier(self, x):
         return np.asarray(x, dtype=float)
@@ -235,8 +256,13 @@ class Granular(TrapFamily):
     def A(self, gamma):
         return self.A0 * gamma ** (-self.A_exponent)
 
+    barrier_scale_name: ClassVar[str] = "A(Gamma)/phi_max"
+
     def rate_coefficients(self, drive):
         return -math.log(self.tau0), self.A(drive)
+
+    def typical_barrier(self):
+        return 1.0 / self.phi_max
 
     def barrier(self, x):
         return 1.0 / np.asarray(x, dtype=float)
