@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
 import time
 
@@ -88,14 +89,19 @@ def _cmd_run(args, parser):
     print(f"glassgrain: {scene.name}: engine {engine} ({reason})", file=sys.stderr)
     bar = _Progress(sys.stderr)
     start = time.perf_counter()
+    checkpoint = f"{path}.checkpoint" if args.checkpoint else None
+    if checkpoint and os.path.isdir(checkpoint):
+        print(f"glassgrain: resuming from {checkpoint}", file=sys.stderr)
     try:
-        ds = run(scene, progress=bar)
+        ds = run(scene, progress=bar, checkpoint=checkpoint)
     finally:
         bar.close()
     try:
         write_netcdf(ds, path, overwrite=args.overwrite)
     except PermissionError as e:
         raise SceneError(args.scene, "", f"cannot write {path}: {e.strerror}") from None
+    if checkpoint:
+        shutil.rmtree(checkpoint, ignore_errors=True)
     print(f"glassgrain: wrote {path} ({time.perf_counter() - start:.2f} s)",
           file=sys.stderr)
     return 0
@@ -187,6 +193,9 @@ def build_parser():
                    help="override a scene value, e.g. --set model.Tg=0.8 "
                         "--set 'protocol[1].T=1.5'")
     r.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    r.add_argument("--checkpoint", action="store_true",
+                   help="stochastic engine: save each replica after every protocol block "
+                        "in OUT.nc.checkpoint/; the same command resumes after a crash")
     r.set_defaults(func=_cmd_run)
 
     c = sub.add_parser("check", help="validate a scene without running it")

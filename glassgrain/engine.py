@@ -8,6 +8,12 @@ from one root SeedSequence, and turns either engine's result into the same Datas
 
 from __future__ import annotations
 
+import io
+import json
+import os
+import shutil
+import tempfile
+
 import numpy as np
 
 from . import observables as obs_registry
@@ -32,7 +38,77 @@ def choose_engine(scene):
     return "stochastic", "auto: an observable needs replica fluctuations"
 
 
-def run(scene, *, overrides=None, progress=None, rng=None, **run_overrides):
+class RunCheckpoint:
+    """A folder holding a stochastic run's replicas between blocks (kernel.simulate's
+    ``checkpoint``): ``manifest.json`` (the scene, the root entropy, the version) and one
+    ``replica-00003.npz`` per replica, each written to a temporary file and renamed.
+
+    A folder whose manifest belongs to another run is an error naming the folder, never
+    mixed in. Without a seed in the scene, a matching folder's recorded entropy is
+    adopted, so rerunning the same command resumes. Remove the folder (``clear``) once
+    the output is written.
+    """
+
+    MANIFEST = "manifest.json"
+
+    def __init__(self, folder, scene):
+        self.folder = os.fspath(folder)
+        self.scene = scene
+
+    def root(self, requested):
+        """The run's root SeedSequence, checking (or writing) the manifest."""
+        path = os.path.join(self.folder, self.MANIFEST)
+        mine = {"scene": self.scene.to_toml(), "version": output.versions()}
+        if os.path.exists(path):
+            try:
+                with open(path) as f:
+                    found = json.load(f)
+            except (OSError, ValueError) as e:
+                raise SceneError(self.folder, "", f"unreadable checkpoint manifest ({e}); "
+                                                  f"remove the folder") from None
+            if found.get("scene") != mine["scene"] or (
+                    requested is not None and found.get("entropy") != str(requested.entropy)):
+                raise SceneError(self.folder, "", "this checkpoint folder belongs to another "
+                                                  "run (scene or seed differ); remove it or "
+                                                  "write elsewhere")
+            return np.random.SeedSequence(int(found["entropy"]))
+        root = requested if requested is not None else rng_mod.root_sequence(None)
+        os.makedirs(self.folder, exist_ok=True)
+        _write_atomic(path, json.dumps(dict(mine, entropy=str(root.entropy))).encode())
+        return root
+
+    def _file(self, rep):
+        return os.path.join(self.folder, f"replica-{rep:05d}.npz")
+
+    def load(self, rep):
+        if not os.path.exists(self._file(rep)):
+            return None
+        with np.load(self._file(rep)) as f:
+            return {k: f[k] for k in f.files}
+
+    def save(self, rep, state):
+        buf = io.BytesIO()
+        np.savez(buf, **state)
+        _write_atomic(self._file(rep), buf.getvalue())
+
+    def clear(self):
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
+def _write_atomic(path, data):
+    fd, tmp = tempfile.mkstemp(prefix=".part-", dir=os.path.dirname(path))
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def run(scene, *, overrides=None, progress=None, rng=None, checkpoint=None,
+        **run_overrides):
     """Run a scene and return its Dataset.
 
     Parameters
@@ -44,6 +120,10 @@ def run(scene, *, overrides=None, progress=None, rng=None, **run_overrides):
     rng : None, int, SeedSequence or Generator, optional
         The run's root randomness (SPEC 7), in place of the scene's ``run.seed``; a sweep
         passes each task its own spawned SeedSequence.
+    checkpoint : path, optional
+        Stochastic engine: a folder where each replica's state is saved after every
+        block, so that the same call resumes after a crash (see :class:`RunCheckpoint`);
+        the caller removes it once the output is safe.
     **run_overrides
         ``engine``, ``replicas``, ``subsystems``, ``seed``: shortcuts for ``run.<key>``.
     """
@@ -69,7 +149,13 @@ def run(scene, *, overrides=None, progress=None, rng=None, **run_overrides):
     tw = np.array(corr.t_w) if corr else None
     lags = np.array(corr.lags) if corr else None
     initial_drive = scene.initial.drive if scene.initial.state == "equilibrium" else None
-    root = rng_mod.root_sequence(spec.seed if rng is None else rng)
+    requested = spec.seed if rng is None else rng
+    store = None
+    if checkpoint is not None and engine == "stochastic":
+        store = RunCheckpoint(checkpoint, scene)
+        root = store.root(None if requested is None else rng_mod.root_sequence(requested))
+    else:
+        root = rng_mod.root_sequence(requested)
     horizon = schedule.fixed_end() or schedule.longest_end()
 
     try:
@@ -92,7 +178,7 @@ def run(scene, *, overrides=None, progress=None, rng=None, **run_overrides):
                 rng_for_replica=lambda i: rng_mod.child_generator(root, i),
                 initial_drive=initial_drive, hist_edges=edges, corr_tw=tw, corr_lags=lags,
                 trigger_rtol=spec.trigger_rtol, times_from_step=spec.times_from_step,
-                progress=report)
+                checkpoint=store, progress=report)
             extra_attrs = {"subsystems": spec.subsystems, "replicas": spec.replicas}
     except TriggerError as e:
         raise SceneError(scene.source, "", str(e)) from None

@@ -18,6 +18,7 @@ advanced in lockstep intervals with the system mean checked at each interval's e
 from __future__ import annotations
 
 import enum
+import json
 import math
 from dataclasses import dataclass
 
@@ -226,6 +227,21 @@ class _Replica:
         self.corr = np.zeros((tw.size, lags.size + 1), dtype=np.int64)
         self._refill()
 
+    # Everything a replica's future depends on, for a checkpoint between blocks.
+    STATE = ("x", "b", "R", "hops", "tw_ptr", "pos", "cursor", "cursor_t", "out_t", "acc_x",
+             "acc_hops", "hist", "corr", "expo", "prior_x", "prior_b")
+
+    def state(self):
+        """The replica's arrays and its generator's state (a JSON string)."""
+        out = {name: getattr(self, name).copy() for name in self.STATE}
+        out["rng_state"] = np.array(json.dumps(self.rng.bit_generator.state))
+        return out
+
+    def load_state(self, saved):
+        for name in self.STATE:
+            setattr(self, name, np.array(saved[name]))
+        self.rng.bit_generator.state = json.loads(str(saved["rng_state"]))
+
     def _refill(self):
         self.expo = self.rng.standard_exponential(self.batch)
         self.prior_x, self.prior_b = self.family.sample_prior(self.rng, self.batch)
@@ -250,7 +266,8 @@ class _Replica:
 
 def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
              initial_drive=None, hist_edges=None, corr_tw=None, corr_lags=None,
-             trigger_rtol=1e-3, batch=1 << 16, times_from_step=0, progress=None):
+             trigger_rtol=1e-3, batch=1 << 16, times_from_step=0, checkpoint=None,
+             progress=None):
     """Run the stochastic engine: ``replicas`` systems of ``subsystems`` traps each.
 
     Parameters
@@ -268,6 +285,11 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
         A triggered hold is checked at times spaced by at most ``trigger_rtol`` times the
         elapsed hold time near the target; the switch happens at the first check time at
         which the system mean has reached the target, and the bracket is returned.
+    checkpoint : object with ``load(replica) -> dict or None`` and ``save(replica, dict)``
+        When given, each replica's full state (arrays, random batches and generator) is
+        saved after every block (a run of fixed-duration steps, or a triggered hold) and
+        at its end, and a replica found saved resumes from there: a run killed and
+        resumed gives the same data as one never interrupted.
     progress : callable(replica, time) or None, called between chunks.
 
     Returns
@@ -298,6 +320,16 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
         bracket = np.full(S, np.nan)
         t = 0.0
         k = 0
+        saved = None if checkpoint is None else checkpoint.load(rep)
+        if saved is not None:
+            sys_.load_state(saved)
+            k, t = int(saved["k"]), float(saved["t"])
+            bounds, bracket = np.array(saved["bounds"]), np.array(saved["bracket"])
+
+        def save():
+            if checkpoint is not None:
+                checkpoint.save(rep, dict(sys_.state(), k=k, t=t, bounds=bounds,
+                                          bracket=bracket))
         while k < K:
             bounds[k] = t
             if schedule.trigger_observable[k] is None:
@@ -320,6 +352,8 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
                                            k == K - 1, report)
                 bracket[schedule.step[k]] = width
                 k += 1
+            bounds[k] = t
+            save()
             report(t)
         bounds[K] = t
         res["mean"].append(sys_.acc_x / subsystems)
