@@ -156,7 +156,9 @@ def run(scene, *, overrides=None, progress=None, rng=None, checkpoint=None,
         root = store.root(None if requested is None else rng_mod.root_sequence(requested))
     else:
         root = rng_mod.root_sequence(requested)
-    horizon = schedule.fixed_end() or schedule.longest_end()
+    # progress is counted against the fixed durations (a triggered hold's length is
+    # unknown until it fires)
+    horizon = float(np.nansum(schedule.duration)) or 1.0
 
     try:
         if engine == "master":
