@@ -26,6 +26,20 @@ from .scene import Scene, SceneError, StaticsScene, load_scene
 _RUN_KEYS = ("engine", "replicas", "subsystems", "seed", "samples")
 
 
+def apply_overrides(scene, overrides, run_overrides):
+    """The scene (loaded if a path) with dotted ``overrides`` and the ``run.<key>``
+    shortcuts (engine, replicas, subsystems, seed, samples) applied and validated."""
+    if not isinstance(scene, (Scene, StaticsScene)):
+        scene = load_scene(scene)
+    unknown = set(run_overrides) - set(_RUN_KEYS)
+    if unknown:
+        raise TypeError(f"unknown override(s) {sorted(unknown)}; use overrides= for "
+                        f"scene keys")
+    changes = dict(overrides or {})
+    changes.update({f"run.{k}": v for k, v in run_overrides.items() if v is not None})
+    return scene.with_overrides(changes) if changes else scene
+
+
 def choose_engine(scene):
     """(engine, reason): the engine to use for this scene and why."""
     if isinstance(scene, StaticsScene):
@@ -127,16 +141,7 @@ def run(scene, *, overrides=None, progress=None, rng=None, checkpoint=None,
     **run_overrides
         ``engine``, ``replicas``, ``subsystems``, ``seed``: shortcuts for ``run.<key>``.
     """
-    if not isinstance(scene, (Scene, StaticsScene)):
-        scene = load_scene(scene)
-    unknown = set(run_overrides) - set(_RUN_KEYS)
-    if unknown:
-        raise TypeError(f"unknown override(s) {sorted(unknown)}; use overrides= for "
-                        f"scene keys")
-    changes = dict(overrides or {})
-    changes.update({f"run.{k}": v for k, v in run_overrides.items() if v is not None})
-    if changes:
-        scene = scene.with_overrides(changes)
+    scene = apply_overrides(scene, overrides, run_overrides)
     if isinstance(scene, StaticsScene):
         return _run_statics(scene, rng, progress)
 

@@ -51,7 +51,7 @@ import xarray as xr
 
 from . import output
 from . import rng as rng_mod
-from .scene import SceneError, dump_toml, load_scene, loads_scene, parse_value
+from .scene import SceneError, dump_toml, loads_scene, parse_value
 
 CHECKPOINT_FORMAT = "glassgrain sweep checkpoint 1"
 MANIFEST = "manifest.json"
@@ -197,16 +197,8 @@ def plan(scene, params, *, overrides=None, rng=None, **run_overrides):
     SceneError
         Naming ``--param <key>=<value>`` (or the combination of values) and the field.
     """
-    if not hasattr(scene, "with_overrides"):
-        scene = load_scene(scene)
-    from .engine import _RUN_KEYS
-    unknown = set(run_overrides) - set(_RUN_KEYS)
-    if unknown:
-        raise TypeError(f"unknown override(s) {sorted(unknown)}; use overrides= for "
-                        f"scene keys")
-    changes = dict(overrides or {})
-    changes.update({f"run.{k}": v for k, v in run_overrides.items() if v is not None})
-    base = scene.with_overrides(changes) if changes else scene
+    from .engine import apply_overrides
+    base = apply_overrides(scene, overrides, run_overrides)
     # every task (here and in the workers) is built from the same TOML text
     base = loads_scene(base.to_toml(), base.source)
     source = base.source

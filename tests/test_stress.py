@@ -14,7 +14,6 @@ normal quantile at p = 1e-3 with Bonferroni over the times compared.
 
 from __future__ import annotations
 
-import math
 import tracemalloc
 from statistics import NormalDist
 
