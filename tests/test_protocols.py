@@ -3,7 +3,6 @@ and the protocol steps compile to the right constant-drive segments."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import pathlib
 
@@ -21,11 +20,6 @@ from conftest import DYNAMICS_SCENES
 
 PROTOCOLS = DYNAMICS_SCENES       # the trap-model scenes; statics: test_statics_scenes.py
 IDS = [p.stem for p in PROTOCOLS]
-
-HAVE_MASTER = importlib.util.find_spec("glassgrain.dynamics.master") is not None
-needs_master = pytest.mark.skipif(
-    not HAVE_MASTER, reason="glassgrain/dynamics/master.py (the master-equation engine) "
-                            "does not exist yet")
 
 DURATION_CAP = 100.0     # fixed-duration steps are cut to this for the small runs
 SMALL = ["--subsystems", "500", "--replicas", "2", "--engine", "stochastic"]
@@ -126,7 +120,6 @@ def test_protocol_file_runs_small_stochastic(path, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("path", PROTOCOLS, ids=IDS)
-@needs_master
 def test_protocol_file_runs_master_as_shipped(path):
     scene = glassgrain.load_scene(path)
     ds = glassgrain.run(scene, engine="master")
@@ -166,7 +159,6 @@ def test_josserand_trigger_switches_at_the_target(path):
     assert np.all(np.abs(rho0 - target) < 5 * 0.2 / np.sqrt(2000)), rho0
 
 
-@needs_master
 def test_compaction_is_monotone_master():
     scene = glassgrain.load_scene(ROOT / "protocols" / "compaction_granular.toml")
     ds = glassgrain.run(scene, engine="master")

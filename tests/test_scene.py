@@ -337,13 +337,17 @@ def test_malformed_scene_cli_subprocess(tmp_path, case_id):
     _no_output(tmp_path, scene_path, out)
 
 
-def test_cli_bad_option_value_is_reported_with_path(tmp_path, capsys):
+@pytest.mark.parametrize("option, field", [
+    (["--subsystems", "-5"], "run.subsystems"),
+    (["--set", "protocol[1].T=hot"], "protocol[1].T"),
+], ids=["bad-option-value", "bad-set-value"])
+def test_cli_bad_option_is_reported_with_path(option, field, tmp_path, capsys):
     scene_path = _write(tmp_path, GLASS)
     out = tmp_path / "out.nc"
-    status = cli.main(["run", str(scene_path), "-o", str(out), "--subsystems", "-5"])
+    status = cli.main(["run", str(scene_path), "-o", str(out), *option])
     captured = capsys.readouterr()
     assert status == 2, captured.err
-    _check_report(captured.err, scene_path, ("run.subsystems",), [])
+    _check_report(captured.err, scene_path, (field,), [])
     _no_output(tmp_path, scene_path, out)
 
 
@@ -456,16 +460,6 @@ def test_bad_override_is_reported_with_its_path(key, value, path):
         scene.with_overrides({key: value})
     assert info.value.path == path, str(info.value)
     assert str(info.value).startswith("g.toml: "), str(info.value)
-
-
-def test_bad_set_option_cli(tmp_path, capsys):
-    scene_path = _write(tmp_path, GLASS)
-    out = tmp_path / "out.nc"
-    status = cli.main(["run", str(scene_path), "-o", str(out), "--set", "protocol[1].T=hot"])
-    captured = capsys.readouterr()
-    assert status == 2, captured.err
-    _check_report(captured.err, scene_path, ("protocol[1].T",), [])
-    _no_output(tmp_path, scene_path, out)
 
 
 def test_set_option_cli_check(tmp_path, capsys):
