@@ -11,14 +11,21 @@ means the same thing whichever engine runs it.
 
 from __future__ import annotations
 
+import abc
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import SceneError, UserError
+from .schema import Fields
 
-class TriggerError(ValueError):
+
+class TriggerError(UserError):
     """A trigger that cannot fire, or did not fire within its max_duration."""
+
+    def __init__(self, message, source="", path=""):
+        super().__init__(source, path, message)
 
 
 @dataclass(frozen=True)
@@ -243,3 +250,187 @@ def compile(steps):
         descriptions=tuple(text for text, _, _ in basic),
         entry=np.array([i for _, _, i in basic], dtype=np.int64),
     )
+
+
+# -- reading protocols from scene files -----------------------------------------------------
+
+class Drive(abc.ABC):
+    """What the protocol steps need of a driven model (``ModelSpec.drive(model)``).
+
+    ``name`` is the drive's key in scene files (``T``, ``Gamma``); ``foreign`` names drives
+    of the model's other variants, so that a scene that uses one gets a pointed message.
+    Triggers and the ``kovacs`` step act on the model's *trigger observables*: system
+    means that relax at fixed drive towards an equilibrium value (where there is one).
+    """
+
+    name: str
+    foreign: tuple = ()
+    owner: str = "model"          # how messages name the model ("glass family")
+
+    @abc.abstractmethod
+    def check(self, value):
+        """Raise ValueError unless ``value`` is an allowed drive value."""
+
+    @abc.abstractmethod
+    def trigger_observables(self):
+        """The observables a trigger may watch, the default first."""
+
+    @abc.abstractmethod
+    def reachable(self, observable):
+        """(lo, hi): the open interval an observable's system mean lies in."""
+
+    def equilibrium(self, observable, drive):
+        """The observable's equilibrium value at this drive, or None where none exists."""
+        return None
+
+
+STEP_KINDS = ("hold", "staircase", "nowak_cycle", "amplitude_jump", "kovacs")
+
+
+def parse_protocol(raw, drive, source, start=None):
+    """Protocol entries (the ``[[protocol]]`` tables) -> tuple of steps.
+
+    ``start(observable)`` is the observable's value at the start of the protocol (None
+    when unknown): a first-step trigger whose target lies beyond the relaxation seen from
+    there can never fire, and is refused here, before anything runs.
+    """
+    if not isinstance(raw, list) or not raw:
+        raise SceneError(source, "protocol", "must be a non-empty array of tables "
+                                             "([[protocol]])")
+    steps = tuple(_parse_step(Fields(s, f"protocol[{i}]", source), drive)
+                  for i, s in enumerate(raw))
+    if start is not None:
+        _check_first_trigger(drive, steps, source, start)
+    return steps
+
+
+def drive_value(f, key, drive):
+    """A drive value (T, Gamma, a staircase's from/to, ...), checked by the model."""
+    value = f.number(key, low=0.0)
+    try:
+        drive.check(value)
+    except ValueError as e:
+        f.fail(key, str(e))
+    return value
+
+
+def step_drive(f, drive, required=True):
+    """The drive value of a step or state, under the model's drive name."""
+    for other in drive.foreign:
+        if other != drive.name and f.has(other):
+            f.fail(other, f"the {drive.owner}'s drive is {drive.name}, not {other}")
+    if not f.has(drive.name):
+        if required:
+            f.fail(drive.name, f"is required (the drive of the {drive.owner})")
+        return None
+    return drive_value(f, drive.name, drive)
+
+
+def _parse_step(f, drive):
+    kind = f.choice("kind", STEP_KINDS)
+    if kind == "amplitude_jump":
+        return _parse_amplitude_jump(f, drive)
+    if kind == "kovacs":
+        return _parse_kovacs(f, drive)
+    if kind == "hold":
+        value = step_drive(f, drive)
+        has_d, has_u = f.has("duration"), f.has("until")
+        if has_d and has_u:
+            f.fail("duration", "a hold takes exactly one of duration or until, not both")
+        if not (has_d or has_u):
+            f.missing("duration", "until", message="a hold needs a duration or an until")
+        if has_d:
+            step = Hold(value, duration=f.number("duration", low=0.0))
+        else:
+            step = Hold(value, until=_parse_trigger(f.sub("until"), drive))
+        f.done(["kind", drive.name, "duration", "until"])
+        return step
+    if kind == "staircase":
+        start = drive_value(f, "from", drive)
+        stop = drive_value(f, "to", drive)
+        n = f.integer("n", low=1)
+        duration = f.number("duration", low=0.0)
+        f.done(["kind", "from", "to", "n", "duration"])
+        return Staircase(start, stop, n, duration)
+    low = drive_value(f, "low", drive)
+    high = drive_value(f, "high", drive)
+    if high <= low:
+        f.fail("high", f"must be > low = {low:g}, got {high:g}")
+    n = f.integer("n", low=2)
+    duration = f.number("duration", low=0.0)
+    repeats = f.integer("repeats", 1, low=1)
+    f.done(["kind", "low", "high", "n", "duration", "repeats"])
+    return NowakCycle(low, high, n, duration, repeats)
+
+
+def _parse_amplitude_jump(f, drive):
+    """Josserand: ``<drive>_a`` until the trigger fires, then ``<drive>_b`` for duration."""
+    a, b = f"{drive.name}_a", f"{drive.name}_b"
+    prepare = drive_value(f, a, drive)
+    until = _parse_trigger(f.sub("until"), drive)
+    then = drive_value(f, b, drive)
+    duration = f.number("duration", low=0.0)
+    f.done(["kind", a, "until", b, "duration"])
+    return AmplitudeJump(prepare, until, then, duration)
+
+
+def _parse_kovacs(f, drive):
+    """Kovacs: [<drive>0 for equilibrate,] <drive>1 until the observable reaches its
+    equilibrium value at <drive>2 (or ``reaches`` where the model has no equilibrium
+    there), then <drive>2 for duration."""
+    d0, d1, d2 = (f"{drive.name}{i}" for i in range(3))
+    names = drive.trigger_observables()
+    observable = f.choice("observable", names, names[0])
+    t1 = drive_value(f, d1, drive)
+    t2 = drive_value(f, d2, drive)
+    eq = drive.equilibrium(observable, t2)
+    if f.has("reaches"):
+        target = f.number("reaches")
+    elif eq is None:
+        f.fail(d2, f"the {drive.owner} has no equilibrium at {drive.name} = {t2:g}; give "
+                   f"the switching value as reaches = ...")
+    else:
+        target = eq
+    _check_target(f, "reaches", drive, observable, target)
+    duration = f.number("duration", low=0.0)
+    t0 = equilibrate = None
+    if f.has(d0) or f.has("equilibrate"):
+        t0 = drive_value(f, d0, drive)
+        equilibrate = f.number("equilibrate", low=0.0)
+    max_duration = f.number("max_duration", Trigger.max_duration, low=0.0)
+    f.done(["kind", "observable", d0, "equilibrate", d1, d2, "reaches", "duration",
+            "max_duration"])
+    return Kovacs(t1, t2, observable, target, duration, t0, equilibrate, max_duration)
+
+
+def _check_target(f, key, drive, name, target):
+    lo, hi = drive.reachable(name)
+    if not lo < target < hi:
+        f.fail(key, f"{name} lies in ({lo:g}, {hi:g}) in the {drive.owner}; a target of "
+                    f"{target:g} can never be reached")
+
+
+def _parse_trigger(f, drive):
+    name = f.choice("observable", drive.trigger_observables())
+    target = f.number("reaches")
+    _check_target(f, "reaches", drive, name, target)
+    max_duration = f.number("max_duration", Trigger.max_duration, low=0.0)
+    f.done(["observable", "reaches", "max_duration"])
+    return Trigger(name, target, max_duration)
+
+
+def _check_first_trigger(drive, steps, source, start):
+    """A first-step trigger whose target lies beyond the hold's equilibrium, seen from
+    the initial value, can never fire: say so before anything runs."""
+    first = expand(steps)[0][1]
+    if not (isinstance(first, Hold) and first.until is not None):
+        return
+    name, target = first.until.observable, first.until.reaches
+    m0, eq = start(name), drive.equilibrium(name, first.drive)
+    if m0 is None or eq is None:
+        return
+    if (m0 < eq < target) or (m0 > eq > target):
+        field = "until.reaches" if isinstance(steps[0], Hold) else "reaches"
+        raise SceneError(source, f"protocol[0].{field}",
+                         f"{name} starts at {m0:g} and relaxes to {eq:g} at {drive.name} = "
+                         f"{first.drive:g}; it never reaches {target:g}")

@@ -26,6 +26,7 @@ import numba
 import numpy as np
 
 from ..protocol import TriggerError
+from ..saveat import SaveAt
 
 
 # Triggered holds are checked at the stated tolerance once the system mean is within this
@@ -67,7 +68,7 @@ def _survivors(w, dt, lags, corr, inclusive):
 def advance(seg_t, seg_lr0, seg_beta, out_t, j_first, final,
             x, b, R, hops, tw_ptr,
             expo, prior_x, prior_b, pos, cursor, cursor_t,
-            acc_x, acc_hops, edges, hist, tw, lags, corr):
+            acc_x, acc_hops, edges, hist, tw, lags, corr, trace):
     """Advance every subsystem from seg_t[0] to seg_t[-1] through K constant-drive segments.
 
     Parameters
@@ -89,6 +90,8 @@ def advance(seg_t, seg_lr0, seg_beta, out_t, j_first, final,
     acc_x, acc_hops : (J,) sums over subsystems of x and hops at output times.
     edges, hist : histogram edges in x (size 0 when not requested) and (J, nb) counts.
     tw, lags, corr : correlation waiting times, lags and (W, L+1) difference counts.
+    trace : (T, J) float64
+        The state of subsystems 0..T-1 at the output times (T = 0: none traced).
 
     Returns
     -------
@@ -102,6 +105,7 @@ def advance(seg_t, seg_lr0, seg_beta, out_t, j_first, final,
     t_stop = seg_t[K]
     p = pos[0]
     nbuf = expo.shape[0]
+    n_trace = trace.shape[0]
     i_start = cursor[0] if cursor[0] >= 0 else 0
     for i in range(i_start, N):
         # A subsystem resumed after the batch ran out has its hop due now: perform it
@@ -137,6 +141,8 @@ def advance(seg_t, seg_lr0, seg_beta, out_t, j_first, final,
                 t_hop = min(t + Ri / r, seg_t[k + 1])
                 while j < J and out_t[j] < t_hop:
                     _record(j, xi, hi, acc_x, acc_hops, edges, hist)
+                    if i < n_trace:
+                        trace[i, j] = xi
                     j += 1
             if p >= nbuf:
                 x[i] = xi
@@ -162,6 +168,8 @@ def advance(seg_t, seg_lr0, seg_beta, out_t, j_first, final,
             t = t_hop
         while j < J and (out_t[j] < t_stop or (final and out_t[j] == t_stop)):
             _record(j, xi, hi, acc_x, acc_hops, edges, hist)
+            if i < n_trace:
+                trace[i, j] = xi
             j += 1
         if final:
             while w < W and tw[w] <= t_stop:
@@ -183,7 +191,8 @@ class StochasticSolution:
     """Results of :func:`simulate`, one row per replica (R replicas, J output times).
 
     mean_state (R, J), hops (R, J) per subsystem, histogram (R, J, nb) fractions or None,
-    correlation (R, W, L) or None, step_start (R, n_steps), end_time (R,), drive (R, J),
+    correlation (R, W, L) or None, trace (R, T, J) states of the first T subsystems or
+    None, step_start (R, n_steps), end_time (R,), drive (R, J),
     step (R, J), switch_bracket (R, n_steps) width of the interval in which each triggered
     switch was located (nan for untriggered steps), output_time (R, J) the absolute times
     of the outputs. Entries past a replica's end are nan (step -1).
@@ -193,6 +202,7 @@ class StochasticSolution:
     hops: np.ndarray
     histogram: np.ndarray | None
     correlation: np.ndarray | None
+    trace: np.ndarray | None
     step_start: np.ndarray
     end_time: np.ndarray
     drive: np.ndarray
@@ -204,7 +214,8 @@ class StochasticSolution:
 class _Replica:
     """State of one system of N subsystems and its random-number batches."""
 
-    def __init__(self, family, n, rng, initial_drive, batch, out_t, edges, tw, lags):
+    def __init__(self, family, n, rng, initial_drive, batch, out_t, edges, tw, lags,
+                 n_trace):
         self.family = family
         self.rng = rng
         self.batch = batch
@@ -225,11 +236,12 @@ class _Replica:
         self.acc_hops = np.zeros(out_t.size, dtype=np.int64)
         self.hist = np.zeros((out_t.size, max(edges.size - 1, 0)), dtype=np.int64)
         self.corr = np.zeros((tw.size, lags.size + 1), dtype=np.int64)
+        self.trace = np.full((min(n_trace, n), out_t.size), np.nan)
         self._refill()
 
     # Everything a replica's future depends on, for a checkpoint between blocks.
     STATE = ("x", "b", "R", "hops", "tw_ptr", "pos", "cursor", "cursor_t", "out_t", "acc_x",
-             "acc_hops", "hist", "corr", "expo", "prior_x", "prior_b")
+             "acc_hops", "hist", "corr", "trace", "expo", "prior_x", "prior_b")
 
     def state(self):
         """The replica's arrays and its generator's state (a JSON string)."""
@@ -256,7 +268,8 @@ class _Replica:
                              self.x, self.b, self.R, self.hops, self.tw_ptr,
                              self.expo, self.prior_x, self.prior_b, self.pos,
                              self.cursor, self.cursor_t, self.acc_x, self.acc_hops,
-                             self.edges, self.hist, self.tw, self.lags, self.corr)
+                             self.edges, self.hist, self.tw, self.lags, self.corr,
+                             self.trace)
             if reason == ExitReason.DONE:
                 return
             self._refill()
@@ -264,9 +277,8 @@ class _Replica:
             on_chunk(seg_t[0] + done * (seg_t[-1] - seg_t[0]))
 
 
-def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
-             initial_drive=None, hist_edges=None, corr_tw=None, corr_lags=None,
-             trigger_rtol=1e-3, batch=1 << 16, times_from_step=0, checkpoint=None,
+def simulate(family, schedule, save, *, subsystems, replicas, rng_for_replica,
+             initial_drive=None, trigger_rtol=1e-3, batch=1 << 16, checkpoint=None,
              progress=None):
     """Run the stochastic engine: ``replicas`` systems of ``subsystems`` traps each.
 
@@ -274,9 +286,12 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
     ----------
     family : trap.TrapFamily
     schedule : protocol.Schedule
-    times : (J,) sorted output times, measured from the start of protocol step
-        ``times_from_step`` (0: the protocol's start); each replica records them from its
-        own start of that step (after a triggered switch, replicas' starts differ)
+    save : SaveAt, or an array of output times (means only)
+        Output times, measured from the start of protocol step ``save.from_step`` (0: the
+        protocol's start; each replica records them from its own start of that step:
+        after a triggered switch, replicas' starts differ), and the observables whose
+        options the kernel needs (``histogram`` edges, ``correlation`` t_w and lags,
+        ``trace`` count)
     rng_for_replica : callable i -> numpy.random.Generator
         Replica i's generator (rng.py spawns it from the root SeedSequence), so any
         replica can be rebuilt alone.
@@ -285,7 +300,7 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
         A triggered hold is checked at times spaced by at most ``trigger_rtol`` times the
         elapsed hold time near the target; the switch happens at the first check time at
         which the system mean has reached the target, and the bracket is returned.
-    checkpoint : object with ``load(replica) -> dict or None`` and ``save(replica, dict)``
+    checkpoint : glassgrain.checkpoint.CheckpointStore, optional
         When given, each replica's full state (arrays, random batches and generator) is
         saved after every block (a run of fixed-duration steps, or a triggered hold) and
         at its end, and a replica found saved resumes from there: a run killed and
@@ -296,23 +311,27 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
     -------
     StochasticSolution
     """
-    rel_t = np.ascontiguousarray(times, dtype=float)
-    first_seg = int(np.searchsorted(schedule.step, times_from_step))
-    edges = np.empty(0) if hist_edges is None else np.ascontiguousarray(hist_edges, float)
-    tw = np.empty(0) if corr_tw is None else np.ascontiguousarray(corr_tw, float)
-    lags = np.empty(0) if corr_lags is None else np.ascontiguousarray(corr_lags, float)
+    save = SaveAt.of(save)
+    rel_t = np.ascontiguousarray(save.time_array)
+    first_seg = int(np.searchsorted(schedule.step, save.from_step))
+    hist, corr = save.options("histogram"), save.options("correlation")
+    edges = np.empty(0) if hist is None else np.ascontiguousarray(hist.edges, float)
+    tw = np.empty(0) if corr is None else np.ascontiguousarray(corr.t_w, float)
+    lags = np.empty(0) if corr is None else np.ascontiguousarray(corr.lags, float)
+    n_trace = save.options("trace").count if "trace" in save else 0
     coef = np.array([family.rate_coefficients(d) for d in schedule.drive], dtype=float)
     lr0_all, beta_all = coef[:, 0].copy(), coef[:, 1].copy()
     observables = family.mean_observables()
     S, K = schedule.n_steps, schedule.n_segments
 
-    res = {name: [] for name in ("mean", "hops", "hist", "corr", "start", "end",
+    res = {name: [] for name in ("mean", "hops", "hist", "corr", "trace", "start", "end",
                                  "bracket", "bounds", "out_t")}
     for rep in range(replicas):
         # Output times are relative to the start of step ``times_from_step``; until it
         # starts they are parked beyond every time (nothing is recorded).
         sys_ = _Replica(family, subsystems, rng_for_replica(rep), initial_drive, batch,
-                        rel_t + (0.0 if first_seg == 0 else np.inf), edges, tw, lags)
+                        rel_t + (0.0 if first_seg == 0 else np.inf), edges, tw, lags,
+                        n_trace)
         def report(time, rep=rep):
             if progress is not None:
                 progress(rep, time)
@@ -320,7 +339,8 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
         bracket = np.full(S, np.nan)
         t = 0.0
         k = 0
-        saved = None if checkpoint is None else checkpoint.load(rep)
+        entry = f"replica-{rep:05d}.npz"
+        saved = None if checkpoint is None else checkpoint.load_arrays(entry)
         if saved is not None:
             sys_.load_state(saved)
             k, t = int(saved["k"]), float(saved["t"])
@@ -328,8 +348,8 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
 
         def save():
             if checkpoint is not None:
-                checkpoint.save(rep, dict(sys_.state(), k=k, t=t, bounds=bounds,
-                                          bracket=bracket))
+                checkpoint.save_arrays(entry, dict(sys_.state(), k=k, t=t, bounds=bounds,
+                                                   bracket=bracket))
         while k < K:
             bounds[k] = t
             if schedule.trigger_observable[k] is None:
@@ -360,6 +380,7 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
         res["hops"].append(sys_.acc_hops / subsystems)
         res["hist"].append(sys_.hist / subsystems)
         res["corr"].append(np.cumsum(sys_.corr, axis=1)[:, :-1] / subsystems)
+        res["trace"].append(sys_.trace)
         res["start"].append(bounds[np.searchsorted(schedule.step, np.arange(S))])
         res["end"].append(t)
         res["bracket"].append(bracket)
@@ -379,13 +400,16 @@ def simulate(family, schedule, times, *, subsystems, replicas, rng_for_replica,
                        for bd, ot in zip(res["bounds"], out_t)])
     drive = np.where(past, np.nan, schedule.drive[seg_at])
     step = np.where(past, -1, schedule.step[seg_at])
-    histogram = correlation = None
+    histogram = correlation = trace = None
     if edges.size:
         histogram = np.where(past[:, :, None], np.nan, np.array(res["hist"]))
     if tw.size:
         beyond = tw[None, :, None] + lags[None, None, :] > end[:, None, None]
         correlation = np.where(beyond, np.nan, np.array(res["corr"]))
-    return StochasticSolution(mean, hops, histogram, correlation, np.array(res["start"]),
+    if n_trace:
+        trace = np.where(past[:, None, :], np.nan, np.array(res["trace"]))
+    return StochasticSolution(mean, hops, histogram, correlation, trace,
+                              np.array(res["start"]),
                               end, drive, step, np.array(res["bracket"]),
                               np.where(np.isfinite(out_t), out_t, np.nan))
 

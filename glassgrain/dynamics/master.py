@@ -73,7 +73,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from glassgrain.protocol import TriggerError
+from ..protocol import TriggerError
+from ..saveat import SaveAt
 
 NODES_PER_PANEL = 4
 TIME_ORDER = 6                # classical order of the collocation
@@ -675,8 +676,7 @@ def _check_inputs(times, hist_edges, corr_tw, corr_lags, accuracy, trigger_rtol)
     return times
 
 
-def solve(family, schedule, times, *, initial_drive=None, hist_edges=None,
-          corr_tw=None, corr_lags=None, accuracy=1e-6, trigger_rtol=1e-10, times_from_step=0,
+def solve(family, schedule, save, *, initial_drive=None, accuracy=1e-6, trigger_rtol=1e-10,
           progress=None):
     """Solve the trap-model master equation (ME) over a protocol.
 
@@ -688,18 +688,20 @@ def solve(family, schedule, times, *, initial_drive=None, hist_edges=None,
     ----------
     family : trap.TrapFamily
     schedule : protocol.Schedule
-    times : (J,) array
-        Sorted output times >= 0 from the start of protocol step ``times_from_step``
-        (0: the start of the protocol).
+    save : SaveAt, or an array of output times (means only)
+        Sorted output times >= 0 from the start of protocol step ``save.from_step``
+        (0: the start of the protocol), and the observables:
+
+        - ``histogram`` (options ``edges``: increasing edges in the state x): the
+          fraction of subsystems in each bin, integrated over the bin with its own nodes;
+        - ``correlation`` (options ``t_w``, ``lags``): Pi(t_w + lag, t_w) =
+          sum_i P_i(t_w) exp(-∫_{t_w}^{t_w+lag} r_i dt), the fraction that has not
+          hopped, over the realised segments (triggered switches included).
+
+        A ``trace`` (single trajectories) has no master-equation counterpart: refused.
     initial_drive : float, optional
         None: start from the prior P0 (fresh draws). A drive value: start in equilibrium
         there, P ∝ P0 tau (ValueError where the family has no equilibrium).
-    hist_edges : (nbins + 1,) array, optional
-        Increasing edges in the state x; the histogram is the fraction of subsystems in
-        each bin, integrated over the bin with its own nodes.
-    corr_tw, corr_lags : 1-D arrays, optional
-        Pi(t_w + lag, t_w) = sum_i P_i(t_w) exp(-∫_{t_w}^{t_w+lag} r_i dt), the fraction
-        that has not hopped, over the realised segments (triggered switches included).
     accuracy : float
         Target absolute error of <x>(t). Rule, with a = accuracy / x_unit and x_unit the
         prior mean state: steps_per_decade = ceil(STEPS_COEF a^(-1/3)), panel width =
@@ -721,7 +723,15 @@ def solve(family, schedule, times, *, initial_drive=None, hist_edges=None,
         or beyond the hold's equilibrium value as seen from the current value), or one
         that has not fired after its max_duration.
     """
-    times = _check_inputs(times, hist_edges, corr_tw, corr_lags, accuracy, trigger_rtol)
+    save = SaveAt.of(save)
+    if "trace" in save:
+        raise ValueError("the master equation has no single trajectories (trace): use "
+                         "the stochastic engine")
+    hist, corr = save.options("histogram"), save.options("correlation")
+    hist_edges = None if hist is None else hist.edges
+    corr_tw, corr_lags = (None, None) if corr is None else (corr.t_w, corr.lags)
+    times = _check_inputs(save.time_array, hist_edges, corr_tw, corr_lags, accuracy,
+                          trigger_rtol)
     _check_equilibrium(family, initial_drive)
     b_min = family.barrier_range()[0]
     x_unit = abs(float(family.tail_mean_state(b_min)))
@@ -732,7 +742,7 @@ def solve(family, schedule, times, *, initial_drive=None, hist_edges=None,
                        initial_drive=initial_drive, hist_edges=hist_edges)
     sol = _integrate(family, grid, schedule, times, steps_per_decade=steps_per_decade,
                      initial_drive=initial_drive, corr_tw=corr_tw, corr_lags=corr_lags,
-                     trigger_rtol=trigger_rtol, times_from_step=times_from_step,
+                     trigger_rtol=trigger_rtol, times_from_step=save.from_step,
                      progress=progress)
     sol.grid["accuracy"] = float(accuracy)
     return sol

@@ -25,6 +25,9 @@ from typing import ClassVar
 
 import numpy as np
 
+from .. import schema
+from ..schema import param
+
 
 @dataclass(frozen=True)
 class MeanObservable:
@@ -46,9 +49,11 @@ class MeanObservable:
 class TrapFamily(abc.ABC):
     """Interface shared by the families (see the module docstring).
 
-    Subclasses are frozen dataclasses whose fields are the model parameters; they set the
-    class attributes below and implement the methods. Parameters are checked in
-    ``__post_init__`` and raise ``ValueError`` naming the parameter.
+    Subclasses are frozen dataclasses whose fields are the model parameters, declared
+    with :func:`glassgrain.schema.param` and checked by :func:`glassgrain.schema.check`
+    (a bad value raises :class:`~glassgrain.errors.FieldError` naming the parameter);
+    they set the class attributes below and implement the methods. ``TAG`` is the
+    family's name in scene files (``family = "glass"``).
     """
 
     name: ClassVar[str]
@@ -137,13 +142,8 @@ class TrapFamily(abc.ABC):
     def parameters(self):
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
-
-def _positive(owner, name, strict=True):
-    v = getattr(owner, name)
-    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-    ok = ok and (v > 0 if strict else v >= 0)
-    if not ok:
-        raise ValueError(f"{name} must be a finite number {'>' if strict else '>='} 0, got {v!r}")
+    def __post_init__(self):
+        schema.check(self)
 
 
 @dataclass(frozen=True)
@@ -157,18 +157,15 @@ class Glass(TrapFamily):
     system ages.
     """
 
-    Tg: float = 1.0
-    tau0: float = 1.0
+    Tg: float = param(1.0, doc="glass temperature: prior rho(E) = exp(-E/Tg)/Tg", low=0.0)
+    tau0: float = param(1.0, doc="microscopic hop time: tau = tau0 exp(E/T)", low=0.0)
 
     name: ClassVar[str] = "glass"
+    TAG: ClassVar[str] = "glass"
     drive: ClassVar[str] = "T"
     state: ClassVar[str] = "E"
     state_long_name: ClassVar[str] = "trap depth"
     has_equilibrium: ClassVar[bool] = True
-
-    def __post_init__(self):
-        _positive(self, "Tg")
-        _positive(self, "tau0")
 
     barrier_scale_name: ClassVar[str] = "Tg/T"
 
@@ -232,26 +229,21 @@ class Granular(TrapFamily):
     and there is no stationary state; the packing compacts logarithmically.
     """
 
-    k: float = 2.0
-    phi_max: float = 1.0
-    A0: float = 3.0
-    A_exponent: float = 1.0
-    rho_star: float = 1.0
-    tau0: float = 1.0
+    k: float = param(2.0, doc="prior exponent B xi^3: P0(phi) ∝ phi^k", low=-1.0)
+    phi_max: float = param(1.0, doc="largest free volume of the prior", low=0.0)
+    A0: float = param(3.0, doc="barrier coefficient A(Gamma) = A0 Gamma^(-A_exponent)",
+                      low=0.0)
+    A_exponent: float = param(1.0, doc="exponent of the tap intensity in A(Gamma)")
+    rho_star: float = param(1.0, doc="random-close-packing density: rho = rho_star - phi",
+                            low=0.0)
+    tau0: float = param(1.0, doc="microscopic hop time: tau = tau0 exp(A/phi)", low=0.0)
 
     name: ClassVar[str] = "granular"
+    TAG: ClassVar[str] = "granular"
     drive: ClassVar[str] = "Gamma"
     state: ClassVar[str] = "phi"
     state_long_name: ClassVar[str] = "free volume"
     has_equilibrium: ClassVar[bool] = False
-
-    def __post_init__(self):
-        if not (isinstance(self.k, (int, float)) and math.isfinite(self.k) and self.k > -1):
-            raise ValueError(f"k must be a finite number > -1, got {self.k!r}")
-        for name in ("phi_max", "A0", "rho_star", "tau0"):
-            _positive(self, name)
-        if not (isinstance(self.A_exponent, (int, float)) and math.isfinite(self.A_exponent)):
-            raise ValueError(f"A_exponent must be a finite number, got {self.A_exponent!r}")
 
     def A(self, gamma):
         return self.A0 * gamma ** (-self.A_exponent)

@@ -1,0 +1,263 @@
+"""The trap model (notes, "Granular dynamics and the trap model"): its registered spec.
+
+Families (``family = "glass" | "granular"``, :mod:`glassgrain.dynamics.trap`) are the
+parameter variants; the drive is the family's (``T`` or ``Gamma``). Observables:
+
+- the family's means (``energy``; ``free_volume``, ``density``): affine in <x>;
+- ``hops``: cumulative hops per subsystem; ``activity``: hops per subsystem per unit time
+  over each output interval (the first interval starts at t = 0);
+- ``histogram``: fraction of subsystems with the state in each bin at the output times;
+- ``correlation``: Pi(t_w + lag, t_w), the fraction of subsystems that have not hopped in
+  (t_w, t_w + lag] (aging);
+- ``trace``: the state of the first ``count`` subsystems of each replica at the output
+  times: single trajectories, which only the stochastic engine has (a fluctuation).
+
+Engines: ``master`` (the master equation, deterministic; means and distributions) and
+``stochastic`` (the event kernel; everything, and checkpoints). ``auto`` takes the first
+that computes every requested observable. Their glue is :mod:`glassgrain.models.trap_run`;
+the figures are :mod:`glassgrain.models.trap_figures`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import registry, schema
+from ..dynamics.trap import FAMILIES
+from ..errors import FieldError
+from ..protocol import Drive, step_drive
+from ..schema import param
+
+
+class TrapDrive(Drive):
+    """The protocol drive of a trap family: its ``T`` or ``Gamma``; the trigger
+    observables are the family's means, whose equilibrium (glass above Tg) is known."""
+
+    def __init__(self, family):
+        self.family = family
+        self.name = family.drive
+        self.owner = f"{family.name} family"
+        self.foreign = tuple(c.drive for c in FAMILIES.values())
+        self.means = family.mean_observables()
+
+    def check(self, value):
+        self.family.validate_drive(value)
+
+    def trigger_observables(self):
+        return tuple(self.means)
+
+    def reachable(self, observable):
+        m = self.means[observable]
+        lo, hi = sorted(m.from_state_mean(np.array(self.family.state_range())))
+        return float(lo), float(hi)
+
+    def equilibrium(self, observable, drive):
+        eq = self.family.equilibrium_mean_state(drive)
+        return None if eq is None else float(self.means[observable].from_state_mean(eq))
+
+
+@dataclass(frozen=True)
+class Initial:
+    """``state`` is "prior" (fresh draws from P0) or "equilibrium" at ``drive``."""
+
+    state: str = "prior"
+    drive: float | None = None
+    family: object = dataclasses.field(default=None, repr=False, compare=False)
+
+    def start(self, observable):
+        """The observable's initial value (for the protocol's reachability check)."""
+        fam = self.family
+        if self.state == "equilibrium":
+            m0 = fam.equilibrium_mean_state(self.drive)
+        else:
+            m0 = float(fam.tail_mean_state(fam.barrier_range()[0]))
+        return float(fam.mean_observables()[observable].from_state_mean(m0))
+
+
+def parse_initial(f, family, drive):
+    state = f.choice("state", ("prior", "equilibrium"), "prior")
+    value = step_drive(f, drive, required=(state == "equilibrium"))
+    if state == "prior" and value is not None:
+        f.fail(drive.name, 'only an "equilibrium" state takes a drive')
+    if state == "equilibrium" and family.equilibrium_mean_state(value) is None:
+        hint = (f" (it needs {drive.name} > Tg = {family.Tg:g})" if family.has_equilibrium
+                else "; start from the prior")
+        f.fail(drive.name, f"the {family.name} family has no equilibrium at "
+                           f"{drive.name} = {value:g}" + hint)
+    f.done(["state", drive.name])
+    return Initial(state, value, family)
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    subsystems: int = param(10_000, type="integer", low=1, high=10**9,
+                            doc="subsystems (traps) per system (stochastic engine)")
+    replicas: int = param(1, type="integer", low=1,
+                          doc="independent systems (stochastic engine)")
+    trigger_rtol: float = param(1e-3, low=0.0, high=0.1,
+                                doc="relative tolerance on the time a trigger fires")
+    accuracy: float = param(1e-6, low=1e-12, low_open=False, high=0.1,
+                            doc="master engine: target absolute error of the means")
+
+    def __post_init__(self):
+        schema.check(self)
+
+
+@dataclass(frozen=True)
+class HistogramOptions:
+    """Bins in the state variable: ``edges``, or ``bins`` over ``range`` (default: the
+    family's range)."""
+
+    bins: int = param(50, type="integer", low=1, high=10**5, doc="number of bins")
+    range: tuple | None = param(None, type="numbers",
+                                doc="[low, high] of the bins (default: the family's)")
+    edges: tuple | None = param(None, type="numbers", doc="explicit bin edges")
+
+    def __post_init__(self):
+        schema.check(self)
+        if self.edges is not None:
+            if len(self.edges) < 2:
+                raise FieldError("edges", "needs at least two edges")
+            if np.any(np.diff(self.edges) <= 0):
+                raise FieldError("edges", "must be strictly increasing")
+        if self.range is not None:
+            if len(self.range) != 2:
+                raise FieldError("range", "must be [low, high]")
+            lo, hi = self.range
+            if not hi > lo:
+                raise FieldError("range[1]", f"must be > {lo:g}, got {hi:g}")
+            if not math.isfinite(hi - lo):
+                raise FieldError("range", f"is too wide to cut into bins: [{lo:g}, {hi:g}]")
+
+    def resolve(self, family):
+        if self.edges is not None:
+            return self
+        lo, hi = self.range if self.range is not None else family.default_histogram_range()
+        return dataclasses.replace(self, edges=tuple(np.linspace(lo, hi, self.bins + 1)))
+
+
+@dataclass(frozen=True)
+class CorrelationOptions:
+    t_w: tuple = param(type="spacing", low=0.0, low_open=False,
+                       doc="waiting times t_w (array or { log = [a, b, n] })")
+    lags: tuple = param(type="spacing", low=0.0, low_open=False,
+                        doc="lags after t_w (array or { log = [a, b, n] })")
+
+    def __post_init__(self):
+        schema.check(self)
+
+
+@dataclass(frozen=True)
+class TraceOptions:
+    count: int = param(10, type="integer", low=1, high=10**4,
+                       doc="subsystems traced per replica (the first ones)")
+
+    def __post_init__(self):
+        schema.check(self)
+
+
+def observables(family):
+    means = {name: registry.ObservableSpec(name, "mean", m.long_name)
+             for name, m in family.mean_observables().items()}
+    return {
+        **means,
+        "hops": registry.ObservableSpec("hops", "mean", "cumulative hops per subsystem"),
+        "activity": registry.ObservableSpec(
+            "activity", "mean", "hops per subsystem per unit time over each output "
+                                "interval"),
+        "histogram": registry.ObservableSpec(
+            "histogram", "distribution", f"fraction of subsystems per bin of "
+                                         f"{family.state}", HistogramOptions),
+        "correlation": registry.ObservableSpec(
+            "correlation", "mean", "Pi(t_w + lag, t_w): fraction with no hop in "
+                                   "(t_w, t_w + lag]", CorrelationOptions),
+        "trace": registry.ObservableSpec(
+            "trace", "fluctuation", f"{family.state} of single subsystems against time",
+            TraceOptions),
+    }
+
+
+def figure_for(ds):
+    kinds = set(str(ds.attrs.get("protocol_step_kinds", "")).split())
+    if "kovacs" in kinds:
+        return "kovacs"
+    if "amplitude_jump" in kinds:
+        return "josserand"
+    if "nowak_cycle" in kinds:
+        return "nowak"
+    if "correlation" in ds.data_vars:
+        return "aging"
+    return "compaction"
+
+
+def summary(scene):
+    n = len(scene.protocol)
+    return (f"{scene.model.name} family, {n} protocol entr{'y' if n == 1 else 'ies'}")
+
+
+EXAMPLE = """\
+[scene]
+name = "trap-example"
+
+[model]
+kind = "trap"
+family = "glass"
+Tg = 1.0
+
+[initial]
+state = "equilibrium"
+T = 2.0
+
+[[protocol]]
+kind = "hold"
+T = 1.5
+duration = 10.0
+
+[run]
+subsystems = 500
+replicas = 2
+seed = 3
+times = { log = [0.1, 10.0, 5] }
+observables = ["energy"]
+"""
+
+_FIG = "glassgrain.models.trap_figures"
+
+SPEC = registry.register(registry.ModelSpec(
+    kind="trap",
+    doc="trap model: independent subsystems hopping at rate 1/tau from traps drawn from "
+        "an Edwards-entropy prior (glass or granular family)",
+    params=tuple(FAMILIES.values()),
+    variant_key="family",
+    drive=TrapDrive,
+    initial=parse_initial,
+    run_options=RunOptions,
+    observables=observables,
+    engines=(
+        registry.EngineSpec("master", "glassgrain.models.trap_run:run_master",
+                            "master equation, deterministic, to a stated accuracy",
+                            kinds=("mean", "distribution"), random=False),
+        registry.EngineSpec("stochastic", "glassgrain.models.trap_run:run_stochastic",
+                            "exact event kernel, replicas of finite systems",
+                            kinds=("mean", "distribution", "fluctuation"),
+                            checkpoints=True),
+    ),
+    figures=(
+        registry.FigureSpec("compaction", f"{_FIG}:compaction",
+                            "observables and drive against time"),
+        registry.FigureSpec("kovacs", f"{_FIG}:kovacs", "Kovacs memory effect"),
+        registry.FigureSpec("josserand", f"{_FIG}:josserand",
+                            "Josserand amplitude jumps compared after the jump"),
+        registry.FigureSpec("nowak", f"{_FIG}:nowak", "density along a Nowak cycle",
+                            max_datasets=1),
+        registry.FigureSpec("aging", f"{_FIG}:aging", "two-time correlation, aging",
+                            max_datasets=1),
+    ),
+    figure_for=figure_for,
+    example=EXAMPLE,
+    summary=summary,
+))

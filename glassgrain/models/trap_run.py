@@ -1,0 +1,182 @@
+"""The trap model's engines, behind its spec: a scene in, a :class:`~glassgrain.output.Result`
+out, the same layout from both engines.
+
+Dims ``replica`` (stochastic engine only) and ``time``; the drive in force and the active
+protocol step as coordinates along time (``step_index``; -1 after the protocol's end);
+``step_start``; one variable per requested observable. The global attributes say what a
+figure needs: the family, the drive's name, the protocol step kinds and, for each trigger
+observable, its equilibrium value at each basic step's drive (nan where there is none).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import rng as rng_mod
+from ..dynamics import kernel, master
+from ..output import Result
+from ..protocol import Hold
+
+
+def run_master(scene, root, progress=None, checkpoint=None):
+    """The master-equation engine (deterministic: ``root`` is not used)."""
+    spec = scene.run
+    sol = master.solve(
+        scene.model, scene.schedule, scene.save, initial_drive=_initial_drive(scene),
+        accuracy=spec.accuracy,
+        progress=None if progress is None else (lambda f: progress(f, "master equation")))
+    return _result(scene, sol, False, {f"grid_{k}": v for k, v in sol.grid.items()})
+
+
+def run_stochastic(scene, root, progress=None, checkpoint=None):
+    """The event kernel: ``run.replicas`` systems of ``run.subsystems`` traps, replica i
+    on the stream ``rng.child_generator(root, i)``."""
+    spec = scene.run
+    # progress is counted against the fixed durations (a triggered hold's length is
+    # unknown until it fires)
+    horizon = float(np.nansum(scene.schedule.duration)) or 1.0
+
+    def report(rep, t):
+        if progress is not None:
+            frac = (rep + min(t / horizon, 1.0)) / spec.replicas
+            progress(frac, f"replica {rep + 1}/{spec.replicas}, t = {t:.3g}")
+
+    sol = kernel.simulate(
+        scene.model, scene.schedule, scene.save, subsystems=spec.subsystems,
+        replicas=spec.replicas, rng_for_replica=lambda i: rng_mod.child_generator(root, i),
+        initial_drive=_initial_drive(scene), trigger_rtol=spec.trigger_rtol,
+        checkpoint=checkpoint, progress=report)
+    return _result(scene, sol, True, {"subsystems": spec.subsystems,
+                                      "replicas": spec.replicas})
+
+
+def _initial_drive(scene):
+    return scene.initial.drive if scene.initial.state == "equilibrium" else None
+
+
+def activity(times, hops, from_start=True):
+    """Hops per subsystem per unit time over (t_{j-1}, t_j], with t_{-1} = 0 when the
+    times count from the protocol's start (hops are 0 there); otherwise the first
+    interval has no start value and is nan."""
+    t = np.asarray(times, dtype=float)
+    prev_t = np.concatenate([[0.0], t[:-1]])
+    h = np.asarray(hops, dtype=float)
+    first = np.zeros(h.shape[:-1] + (1,)) if from_start else np.full(h.shape[:-1] + (1,),
+                                                                      np.nan)
+    prev_h = np.concatenate([first, h[..., :-1]], axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(t > prev_t, (h - prev_h) / (t - prev_t), np.nan)
+
+
+def _variables(scene, sol, lead):
+    family, save = scene.model, scene.save
+    out = {}
+    means = family.mean_observables()
+    for name in save.names:
+        if name in means:
+            m = means[name]
+            out[name] = (lead + ("time",), m.from_state_mean(sol.mean_state),
+                         {"long_name": m.long_name, "units": m.units})
+        elif name == "hops":
+            out["hops"] = (lead + ("time",), sol.hops,
+                           {"long_name": "cumulative hops per subsystem", "units": "1"})
+        elif name == "activity":
+            out["activity"] = (lead + ("time",),
+                               activity(save.times, sol.hops, save.from_step == 0),
+                               {"long_name": "hops per subsystem per unit time over the "
+                                             "preceding output interval", "units": "1"})
+        elif name == "histogram":
+            out["histogram"] = (lead + ("time", "bin"), sol.histogram,
+                                {"long_name": f"fraction of subsystems per bin of "
+                                              f"{family.state_long_name} {family.state}",
+                                 "units": "1"})
+        elif name == "correlation":
+            out["correlation"] = (lead + ("t_w", "lag"), sol.correlation,
+                                  {"long_name": "Pi(t_w + lag, t_w): fraction of subsystems "
+                                                "with no hop in (t_w, t_w + lag]",
+                                   "units": "1"})
+        elif name == "trace":
+            out["trace"] = (lead + ("subsystem", "time"), sol.trace,
+                            {"long_name": f"{family.state_long_name} {family.state} of "
+                                          f"single subsystems", "units": "1"})
+    return out
+
+
+def _step_equilibria(scene):
+    """attrs ``equilibrium_<observable>``: the observable's equilibrium value at each
+    basic step's drive (nan for staircases, cycles and drives without equilibrium)."""
+    from ..protocol import expand
+    family = scene.model
+    out = {}
+    steps = [s for _, s, _ in expand(scene.protocol)]
+    for name, m in family.mean_observables().items():
+        values = []
+        for s in steps:
+            eq = family.equilibrium_mean_state(s.drive) if isinstance(s, Hold) else None
+            values.append(np.nan if eq is None else float(m.from_state_mean(eq)))
+        out[f"equilibrium_{name}"] = np.array(values)
+    return out
+
+
+def _result(scene, sol, stochastic, extra_attrs):
+    family, schedule, save = scene.model, scene.schedule, scene.save
+    times = save.time_array
+    lead = ("replica",) if stochastic else ()
+    variables = _variables(scene, sol, lead)
+    variables["step_start"] = (lead + ("step",), sol.step_start,
+                               {"long_name": "start time of each protocol step",
+                                "units": "1"})
+    if schedule.has_triggers and stochastic:
+        variables["switch_bracket"] = (
+            lead + ("step",), sol.switch_bracket,
+            {"long_name": "width of the check interval in which a triggered hold switched "
+                          "(the located switch time is its upper end)", "units": "1"})
+    time_name = "number of taps" if family.drive == "Gamma" else "time"
+    origin = save.from_step
+    since = ("the protocol start" if origin == 0 else
+             f"the start of step {origin} ({schedule.descriptions[origin]})")
+    coords = {
+        "time": (("time",), times, {"long_name": f"{time_name} since {since}, in units of "
+                                                 f"the hop time scale", "units": "1",
+                                    "origin_step": origin}),
+        "time_absolute": (lead + ("time",), sol.output_time,
+                          {"long_name": f"{time_name} since the protocol start",
+                           "units": "1"}),
+        "drive": (lead + ("time",), sol.drive,
+                  {"long_name": f"drive {family.drive} in force", "units": "1"}),
+        "step": (lead + ("time",), sol.step,
+                 {"long_name": "index of the active protocol step (-1 after the end)",
+                  "units": "1"}),
+        "step_description": (("step",), np.array(schedule.descriptions, dtype=object),
+                             {"long_name": "protocol step"}),
+    }
+    if stochastic:
+        coords["replica"] = (("replica",), np.arange(scene.run.replicas), {"units": "1"})
+    hist, corr = save.options("histogram"), save.options("correlation")
+    if hist is not None:
+        edges = np.array(hist.edges)
+        coords["bin"] = (("bin",), 0.5 * (edges[1:] + edges[:-1]),
+                         {"long_name": f"bin centre of {family.state}", "units": "1"})
+        coords["bin_lower"] = (("bin",), edges[:-1], {"units": "1"})
+        coords["bin_upper"] = (("bin",), edges[1:], {"units": "1"})
+    if corr is not None:
+        coords["t_w"] = (("t_w",), np.array(corr.t_w), {"long_name": "waiting time",
+                                                         "units": "1"})
+        coords["lag"] = (("lag",), np.array(corr.lags), {"long_name": "lag after t_w",
+                                                          "units": "1"})
+    if "trace" in save:
+        coords["subsystem"] = (("subsystem",), np.arange(sol.trace.shape[-2]),
+                               {"long_name": "index of the traced subsystem", "units": "1"})
+    attrs = {
+        "family": family.name,
+        "drive_name": family.drive,
+        "state_name": family.state,
+        "protocol_step_kinds": " ".join(s.kind for s in scene.protocol),
+        **_step_equilibria(scene),
+        **{f"model_{k}": v for k, v in family.parameters().items()},
+        "ramp_treatment": "piecewise-constant drive: ramps are staircases, resolution in "
+                          "step_description",
+        "trigger_rtol": scene.run.trigger_rtol,
+        **extra_attrs,
+    }
+    return Result(variables, coords, attrs)
