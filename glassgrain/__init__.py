@@ -6,23 +6,29 @@ Public API::
     ds = glassgrain.run(scene, engine="master")          # an xarray.Dataset
     glassgrain.write_netcdf(ds, "out.nc")
 
-``simulate`` and ``solve`` are the two engines for callers who build families and
-schedules themselves (see glassgrain.dynamics and glassgrain.protocol).
+Every model kind is registered in :mod:`glassgrain.registry` (the built-in ones in
+:mod:`glassgrain.models`); ``register`` adds one. ``simulate`` and ``solve`` are the trap
+model's two engines for callers who build families and schedules themselves (see
+glassgrain.dynamics, glassgrain.protocol and glassgrain.saveat).
 """
-
-from .dynamics.kernel import simulate
-from .dynamics.master import solve
-from .dynamics.trap import Glass, Granular
-from .engine import choose_engine, run
-from .ensemble import sweep
-from .output import write_netcdf
-from .protocol import Hold, NowakCycle, Staircase, Trigger, TriggerError
-from .scene import Scene, SceneError, load_scene, loads_scene
 
 __version__ = "0.1.0"
 
+from .dynamics.kernel import simulate  # noqa: E402
+from .dynamics.master import solve  # noqa: E402
+from .dynamics.trap import Glass, Granular  # noqa: E402
+from .engine import choose_engine, run  # noqa: E402
+from .ensemble import sweep  # noqa: E402
+from .errors import SceneError, UserError  # noqa: E402
+from .output import write_netcdf  # noqa: E402
+from .protocol import Hold, NowakCycle, Staircase, Trigger, TriggerError  # noqa: E402
+from .registry import ModelSpec, register  # noqa: E402
+from .saveat import Request, SaveAt  # noqa: E402
+from .scene import Scene, load_scene, loads_scene  # noqa: E402
+
 __all__ = [
-    "Glass", "Granular", "Hold", "NowakCycle", "Scene", "SceneError", "Staircase",
-    "Trigger", "TriggerError", "choose_engine", "load_scene", "loads_scene", "run",
-    "simulate", "solve", "sweep", "write_netcdf",
+    "Glass", "Granular", "Hold", "ModelSpec", "NowakCycle", "Request", "SaveAt", "Scene",
+    "SceneError", "Staircase", "Trigger", "TriggerError", "UserError", "choose_engine",
+    "load_scene", "loads_scene", "register", "run", "simulate", "solve", "sweep",
+    "write_netcdf",
 ]

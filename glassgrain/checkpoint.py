@@ -27,6 +27,12 @@ from .output import write_atomic
 MANIFEST = "manifest.json"
 
 
+def manifest(identity, root):
+    """The manifest of a checkpoint: the run's identity and its root seed."""
+    return {"identity": json.loads(json.dumps(identity)), "seed_entropy": str(root.entropy),
+            "seed_spawn_key": [int(k) for k in root.spawn_key]}
+
+
 class CheckpointStore:
     """A checkpoint folder for one run (see the module docstring).
 
@@ -65,19 +71,17 @@ class CheckpointStore:
             except (OSError, ValueError, KeyError, TypeError) as e:
                 raise CheckpointError(self.folder, "", f"unreadable checkpoint manifest "
                                                        f"({e}); remove the folder") from None
-            if identity != self.identity:
-                keys = sorted(k for k in set(identity) | set(self.identity)
-                              if identity.get(k) != self.identity.get(k))
+            keys = sorted(k for k in set(identity) | set(self.identity)
+                          if identity.get(k) != self.identity.get(k))
+            if requested is not None and (
+                    requested.entropy != saved.entropy
+                    or tuple(requested.spawn_key) != tuple(saved.spawn_key)):
+                keys.append("seed_entropy")
+            if keys:
                 raise CheckpointError(self.folder, "", f"this checkpoint folder belongs to "
                                                        f"another run (it differs in: "
                                                        f"{', '.join(keys)}); remove it or "
                                                        f"write elsewhere")
-            if requested is not None and (
-                    requested.entropy != saved.entropy
-                    or tuple(requested.spawn_key) != tuple(saved.spawn_key)):
-                raise CheckpointError(self.folder, "", "this checkpoint folder was made with "
-                                                       "another seed; remove it or write "
-                                                       "elsewhere")
             for name in os.listdir(self.folder):      # temporaries of writes cut short
                 if name.startswith(".") and name.endswith(".part"):
                     os.remove(os.path.join(self.folder, name))
@@ -98,10 +102,8 @@ class CheckpointStore:
         if self.ours:
             return
         os.makedirs(self.folder, exist_ok=True)
-        manifest = {"identity": self.identity, "seed_entropy": str(root.entropy),
-                    "seed_spawn_key": [int(k) for k in root.spawn_key]}
-        write_atomic(os.path.join(self.folder, MANIFEST), json.dumps(manifest).encode(),
-                     overwrite=True)
+        write_atomic(os.path.join(self.folder, MANIFEST),
+                     json.dumps(manifest(self.identity, root)).encode(), overwrite=True)
         self.ours = True
 
     # -- entries ---------------------------------------------------------------------

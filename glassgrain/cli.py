@@ -1,20 +1,22 @@
-"""Command line: ``glassgrain run|check|bench``.
+"""Command line: ``glassgrain run|check|fit|plot|sweep|bench``.
 
-User errors (a bad scene, an unreachable trigger, an existing output file) print one
-paragraph naming the file and the field and exit with status 2; no traceback, and no
-output file is left behind.
+User errors (a bad scene, an unreachable trigger, an existing output file: any
+:class:`~glassgrain.errors.UserError`) print one line naming the file and the field and
+exit with status 2; no traceback, and no output file is left behind. Nothing here names a
+model: what a scene can do comes from its model's registered spec.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import sys
 import time
 
-from .output import OutputExistsError, write_netcdf
-from .scene import SceneError, load_scene, parse_value
+from . import __version__
+from .errors import UserError
+from .output import check_destination, write_netcdf
+from .scene import load_scene, parse_value
 
 USER_ERROR = 2
 
@@ -58,13 +60,10 @@ def _cmd_check(args, parser):
     scene = load_scene(args.scene, _overrides(args.set, parser))
     from .engine import choose_engine
     engine, reason = choose_engine(scene)
-    if hasattr(scene, "protocol"):
-        n = len(scene.protocol)
-        print(f"{args.scene}: ok ({scene.family.name} family, {n} protocol "
-              f"entr{'y' if n == 1 else 'ies'}, engine {engine}: {reason})")
-    else:
-        print(f"{args.scene}: ok ({reason}: {scene.model!r}, {scene.samples} sample(s))")
-    if hasattr(scene, "schedule"):
+    spec = scene.spec
+    what = spec.summary(scene) if spec.summary is not None else f"{scene.kind} model"
+    print(f"{args.scene}: ok ({what}, engine {engine}: {reason})")
+    if scene.schedule is not None:
         # the basic steps, numbered as in step_start and times.from_step
         for i, text in enumerate(scene.schedule.descriptions):
             print(f"  step {i}: {text}")
@@ -72,36 +71,31 @@ def _cmd_check(args, parser):
 
 
 def _cmd_run(args, parser):
-    from .engine import choose_engine, run
+    from .engine import choose_engine, clear_checkpoint, run
     scene = load_scene(args.scene, _overrides(args.set, parser))
     run_over = {"engine": args.engine, "replicas": args.replicas,
                 "subsystems": args.subsystems, "seed": args.seed}
     scene = scene.with_overrides({f"run.{k}": v for k, v in run_over.items()
                                   if v is not None})
-    path = args.output or scene.output_path
-    if os.path.exists(path) and not args.overwrite:
-        raise OutputExistsError(f"{path} exists; pass --overwrite to replace it")
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise SceneError(args.scene, "output.path" if not args.output else "",
-                         f"cannot write {path}: the folder {folder} does not exist")
+    path = check_destination(args.output or scene.output_path, args.overwrite)
     engine, reason = choose_engine(scene)
     print(f"glassgrain: {scene.name}: engine {engine} ({reason})", file=sys.stderr)
     bar = _Progress(sys.stderr)
     start = time.perf_counter()
     checkpoint = f"{path}.checkpoint" if args.checkpoint else None
+    if checkpoint and not scene.spec.engine(engine).checkpoints:
+        print(f"glassgrain: the {engine} engine does not checkpoint; --checkpoint ignored",
+              file=sys.stderr)
+        checkpoint = None
     if checkpoint and os.path.isdir(checkpoint):
         print(f"glassgrain: resuming from {checkpoint}", file=sys.stderr)
     try:
         ds = run(scene, progress=bar, checkpoint=checkpoint)
     finally:
         bar.close()
-    try:
-        write_netcdf(ds, path, overwrite=args.overwrite)
-    except PermissionError as e:
-        raise SceneError(args.scene, "", f"cannot write {path}: {e.strerror}") from None
+    write_netcdf(ds, path, overwrite=args.overwrite)
     if checkpoint:
-        shutil.rmtree(checkpoint, ignore_errors=True)
+        clear_checkpoint(scene, checkpoint)
     print(f"glassgrain: wrote {path} ({time.perf_counter() - start:.2f} s)",
           file=sys.stderr)
     return 0
@@ -109,9 +103,10 @@ def _cmd_run(args, parser):
 
 def _cmd_fit(args, parser):
     from . import fits
+    from .errors import FitError
     path = args.file
-    if args.output and os.path.exists(args.output) and not args.overwrite:
-        raise OutputExistsError(f"{args.output} exists; pass --overwrite to replace it")
+    if args.output:
+        check_destination(args.output, args.overwrite)
     try:
         if path.lower().endswith(".csv"):
             results = fits.fit_csv(path, args.law)
@@ -125,24 +120,19 @@ def _cmd_fit(args, parser):
             results = fits.fit_dataset(ds, args.var, args.law)
     except (ValueError, KeyError, OSError) as e:
         message = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
-        raise SceneError(path, "", message.strip("'\"")) from None
+        raise FitError(path, "", message.strip("'\"")) from None
     print(fits.format_table(results))
     if args.output:
-        fits.write_json(results, args.output)
+        fits.write_json(results, args.output, overwrite=args.overwrite)
         print(f"glassgrain: wrote {args.output}", file=sys.stderr)
     return 0
 
 
 def _cmd_plot(args, parser):
     from . import plot
-    out = args.output or os.path.splitext(args.files[0])[0] + ".png"
-    if os.path.exists(out) and not args.overwrite:
-        raise OutputExistsError(f"{out} exists; pass --overwrite to replace it")
-    try:
-        plot.main(args.files, out, args.kind)
-    except (OSError, ValueError) as e:
-        # plot's messages already name the file
-        raise SceneError("", "", str(e)) from None
+    out = check_destination(args.output or os.path.splitext(args.files[0])[0] + ".png",
+                            args.overwrite)
+    plot.main(args.files, out, args.kind, overwrite=args.overwrite)
     print(f"glassgrain: wrote {out}", file=sys.stderr)
     return 0
 
@@ -178,17 +168,28 @@ def _cmd_bench(args, parser):
     return 0
 
 
+def _run_options(p):
+    """The ``run.<key>`` shortcuts; each is checked by the scene's model like the key."""
+    p.add_argument("--engine", metavar="NAME",
+                   help="engine of the scene's model (run.engine): auto (default) or one "
+                        "the model declares, listed by an error when misspelt")
+    p.add_argument("--replicas", type=int, metavar="N",
+                   help="independent systems (run.replicas), for models that have them")
+    p.add_argument("--subsystems", type=int, metavar="N",
+                   help="subsystems per system (run.subsystems), for models that have them")
+    p.add_argument("--seed", type=int, metavar="S",
+                   help="root seed of the run (run.seed; default: fresh entropy, recorded)")
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="glassgrain", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"glassgrain {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run a scene and write a netCDF file")
     r.add_argument("scene")
     r.add_argument("-o", "--output", help="output file (default: the scene's output.path)")
-    r.add_argument("--engine", choices=("stochastic", "master", "auto"))
-    r.add_argument("--replicas", type=int)
-    r.add_argument("--subsystems", type=int)
-    r.add_argument("--seed", type=int)
+    _run_options(r)
     r.add_argument("--set", action="append", metavar="dotted.key=value",
                    help="override a scene value, e.g. --set model.Tg=0.8 "
                         "--set 'protocol[1].T=1.5'")
@@ -229,10 +230,7 @@ def build_parser():
                         "the product of all --param values")
     w.add_argument("-o", "--output",
                    help="output file (default: the scene's output.path with _sweep)")
-    w.add_argument("--engine", choices=("stochastic", "master", "auto"))
-    w.add_argument("--replicas", type=int)
-    w.add_argument("--subsystems", type=int)
-    w.add_argument("--seed", type=int)
+    _run_options(w)
     w.add_argument("--set", action="append", metavar="dotted.key=value",
                    help="override a base scene value, as for run")
     w.add_argument("--scheduler", default="serial",
@@ -253,7 +251,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         return args.func(args, parser)
-    except (SceneError, OutputExistsError) as e:
+    except UserError as e:
         print(f"glassgrain: error: {e}", file=sys.stderr)
         return USER_ERROR
     except KeyboardInterrupt:

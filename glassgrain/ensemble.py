@@ -37,24 +37,23 @@ from __future__ import annotations
 
 import concurrent.futures
 import contextlib
-import datetime
 import itertools
 import json
 import multiprocessing
 import os
 import re
-import shutil
-import tempfile
 
 import numpy as np
 import xarray as xr
 
 from . import output
 from . import rng as rng_mod
-from .scene import SceneError, dump_toml, loads_scene, parse_value
+from . import schema
+from .checkpoint import CheckpointStore, manifest
+from .errors import SceneError, UserError
+from .scene import dump_toml, loads_scene, parse_value
 
 CHECKPOINT_FORMAT = "glassgrain sweep checkpoint 1"
-MANIFEST = "manifest.json"
 # Keys a sweep cannot vary: the seeds come from the sweep's root, the output from -o.
 _FORBIDDEN = {"run.seed": "each task's seed is spawned from the sweep's root seed "
                           "(set it with --seed or run.seed)",
@@ -166,15 +165,18 @@ class Plan:
     def label(self, i):
         return _label(self.keys, [self.tasks[i][k] for k in self.keys])
 
-    def manifest(self):
+    def identity(self):
+        """What a checkpoint folder of this sweep must match (its seed aside)."""
         return {"format": CHECKPOINT_FORMAT,
                 "glassgrain": _glassgrain_version(),
                 "scene": self.base.to_toml(),
                 "parameters": _json_clean([[k, list(v)] for k, v in
                                            zip(self.keys, self.values)]),
-                "seed_entropy": rng_mod.entropy_string(self.root),
-                "seed_spawn_key": [int(k) for k in self.root.spawn_key],
                 "tasks": len(self.tasks)}
+
+    def manifest(self):
+        """The manifest a checkpoint folder of this sweep carries."""
+        return manifest(self.identity(), self.root)
 
 
 def plan(scene, params, *, overrides=None, rng=None, **run_overrides):
@@ -253,21 +255,21 @@ def _blame(e, where):
 
 
 def _seed_of(scene):
-    return scene.run.seed if hasattr(scene, "run") else scene.seed
+    return scene.run.seed
 
 
 def _layout(scene):
-    """What fixes a task's axes and variables, as far as the scene tells before running
-    (a statics model's geometry is checked again when the tasks combine)."""
+    """What fixes a task's axes and variables, as far as the scene tells before running:
+    the model kind and variant, the engine, the output request, and the run options
+    declared as fixing an axis (a model's geometry, e.g. a lattice width, is checked
+    again when the tasks combine)."""
     from .engine import choose_engine
-    engine = choose_engine(scene)[0]
-    if not hasattr(scene, "run"):
-        return {"engine": engine, "model kind": scene.kind,
-                "observables": repr(scene.observables)}
-    r = scene.run
-    return {"engine": engine, "family": scene.family.name,
-            "replicas": r.replicas if engine == "stochastic" else None,
-            "output times": (r.times, r.times_from_step), "observables": r.observables}
+    options = scene.run.options
+    axes = {} if options is None else {
+        f.name: getattr(options, f.name) for f, p in schema.params_of(options) if p.axis}
+    return {"engine": choose_engine(scene)[0], "model": type(scene.model).__name__,
+            "output times": (scene.save.times, scene.save.from_step),
+            "observables": scene.save.observables, **axes}
 
 
 def _check_layout(base, keys, values, task_scenes):
@@ -381,7 +383,7 @@ def _run_task(base_toml, source, task_overrides, entropy, spawn_key, index):
         scene = loads_scene(base_toml, source).with_overrides(task_overrides)
         root = np.random.SeedSequence(int(entropy), spawn_key=tuple(spawn_key))
         return index, run(scene, rng=rng_mod.child_sequence(root, index)), None
-    except SceneError as e:
+    except UserError as e:
         return index, None, (e.source, e.path, e.message)
 
 
@@ -392,78 +394,28 @@ def _task_args(p, i):
 
 # -- checkpoints ------------------------------------------------------------------------
 
-def task_file(folder, i):
-    return os.path.join(folder, f"task-{i:05d}.nc")
+def task_name(i):
+    return f"task-{i:05d}.nc"
 
 
-def _write_json_atomic(data, path):
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".glassgrain-", suffix=".json.part", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+def _open_checkpoint(p, folder):
+    """The sweep's checkpoint store and the indices of the tasks it already holds (None
+    when there is no checkpoint yet). A folder of another sweep is refused; without a
+    given seed, the recorded root seed is adopted, so rerunning the same command resumes."""
+    store = CheckpointStore(folder, p.identity())
+    p.root = store.resume(p.root if p.seed_given else None)
+    if not store.ours:
+        return store, None
+    return store, {i for i in range(len(p)) if store.has(task_name(i))}
 
 
-def _check_checkpoint(p, folder):
-    """The indices of the tasks a checkpoint folder holds; None if there is none yet.
-
-    A folder made by another sweep (its manifest differs) is an error, never mixed in.
-    Without a given seed, the entropy recorded in a matching manifest is adopted, so
-    rerunning the same command resumes.
-    """
-    path = os.path.join(folder, MANIFEST)
-    if os.path.isdir(folder) and os.path.exists(path):
-        try:
-            with open(path) as f:
-                old = json.load(f)
-        except (OSError, ValueError) as e:
-            raise SceneError(folder, "", f"unreadable checkpoint manifest ({e}); remove the "
-                                         f"folder to start afresh") from None
-        if not p.seed_given and isinstance(old, dict):
-            try:
-                p.root = np.random.SeedSequence(
-                    int(old["seed_entropy"]),
-                    spawn_key=tuple(int(k) for k in old["seed_spawn_key"]))
-            except (KeyError, TypeError, ValueError):
-                pass
-        new = p.manifest()
-        if not isinstance(old, dict) or old != new:
-            fields = sorted(k for k in new if not isinstance(old, dict)
-                            or old.get(k) != new[k])
-            raise SceneError(folder, "", f"this checkpoint folder belongs to a different "
-                                         f"sweep (it differs in: {', '.join(fields)}); "
-                                         f"remove it or choose another output file")
-        for name in os.listdir(folder):   # temporaries of writes cut short
-            if name.startswith(".glassgrain-"):
-                os.remove(os.path.join(folder, name))
-        return {i for i in range(len(p)) if os.path.exists(task_file(folder, i))}
-    if os.path.isdir(folder) and os.listdir(folder):
-        raise SceneError(folder, "", f"not a glassgrain sweep checkpoint (no {MANIFEST}); "
-                                     f"remove it or choose another output file")
-    parent = os.path.dirname(os.path.abspath(folder))
-    if not os.path.isdir(parent):
-        raise SceneError(folder, "", f"cannot make the checkpoint folder: {parent} does "
-                                     f"not exist")
-    return None
-
-
-def _make_checkpoint(p, folder):
-    os.makedirs(folder, exist_ok=True)
-    _write_json_atomic(p.manifest(), os.path.join(folder, MANIFEST))
-
-
-def _load_task(p, folder, i):
+def _load_task(p, store, i):
     """Task i's Dataset from its checkpoint file, checked against the plan."""
-    ds = xr.load_dataset(task_file(folder, i), engine="netcdf4")
+    ds = xr.load_dataset(store.path(task_name(i)), engine="netcdf4")
     if ds.attrs.get("scene") != p.task_tomls[i]:
-        raise SceneError(task_file(folder, i), "", f"holds a different scene than task "
-                                                   f"{i} ({p.label(i)}); remove the "
-                                                   f"checkpoint folder {folder}")
+        raise SceneError(store.path(task_name(i)), "", f"holds a different scene than task "
+                                                       f"{i} ({p.label(i)}); remove the "
+                                                       f"checkpoint folder {store.folder}")
     return ds
 
 
@@ -513,33 +465,25 @@ def sweep(scene, params, *, executor=None, overrides=None, engine=None, replicas
     p = plan(scene, params, overrides=overrides, rng=rng, engine=engine, replicas=replicas,
              subsystems=subsystems, seed=seed)
     if output_path is not None:
-        output_path = os.fspath(output_path)
-        if os.path.exists(output_path) and not overwrite:
-            raise output.OutputExistsError(f"{output_path} exists; pass --overwrite to "
-                                           f"replace it")
-        folder = os.path.dirname(os.path.abspath(output_path))
-        if not os.path.isdir(folder):
-            raise SceneError(p.base.source, "", f"cannot write {output_path}: the folder "
-                                                f"{folder} does not exist")
+        output_path = output.check_destination(output_path, overwrite)
     if checkpoint is True:
         if output_path is None:
             raise TypeError("checkpoint=True needs output_path; give the folder instead")
         checkpoint = output_path + ".checkpoint"
     if isinstance(executor, str):
         parse_scheduler(executor)       # a bad spec fails before the checkpoint is made
-    done = None
+    store = done = None
     if checkpoint is not None:
-        checkpoint = os.fspath(checkpoint)
-        done = _check_checkpoint(p, checkpoint)
+        store, done = _open_checkpoint(p, checkpoint)
         if log is not None and done:
-            log(f"resuming from {checkpoint}: {len(done)} of {len(p)} tasks reused")
+            log(f"resuming from {store.folder}: {len(done)} of {len(p)} tasks reused")
 
     def execute(ex):
         # the folder is made once the executor is up (a scheduler that cannot be
         # reached leaves nothing behind)
-        if checkpoint is not None and done is None:
-            _make_checkpoint(p, checkpoint)
-        return _execute(p, ex, done or set(), checkpoint, progress)
+        if store is not None:
+            store.create(p.root)
+        return _execute(p, ex, done or set(), store, progress)
 
     if isinstance(executor, str):
         with open_executor(executor) as ex:
@@ -547,21 +491,17 @@ def sweep(scene, params, *, executor=None, overrides=None, engine=None, replicas
     else:
         results = execute(_as_executor(executor))
     done = done or set()
-    if checkpoint is not None:
-        results = [_load_task(p, checkpoint, i) for i in range(len(p))]
+    if store is not None:
+        results = [_load_task(p, store, i) for i in range(len(p))]
     ds = combine(p, results, reused=len(done))
     if output_path is not None:
-        try:
-            output.write_netcdf(ds, output_path, overwrite=overwrite)
-        except PermissionError as e:
-            raise SceneError(p.base.source, "", f"cannot write {output_path}: "
-                                                f"{e.strerror}") from None
-        if checkpoint is not None:
-            shutil.rmtree(checkpoint, ignore_errors=True)
+        output.write_netcdf(ds, output_path, overwrite=overwrite)
+        if store is not None:
+            store.clear()
     return ds
 
 
-def _execute(p, ex, done, checkpoint, progress):
+def _execute(p, ex, done, store, progress):
     n = len(p)
     results = [None] * n
     finished = len(done)
@@ -576,8 +516,8 @@ def _execute(p, ex, done, checkpoint, progress):
         if err is not None:
             source, path, message = err
             raise SceneError(source, path, f"{message} (in sweep task {i}: {p.label(i)})")
-        if checkpoint is not None:
-            output.write_netcdf(ds, task_file(checkpoint, i), overwrite=True)
+        if store is not None:
+            store.save_dataset(task_name(i), ds)
         else:
             results[i] = ds
         finished += 1
@@ -693,7 +633,7 @@ def combine(p, results, reused=0):
                                           {"long_name": f"{key} of each task"})
 
     base = p.base
-    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    stamp = output.timestamp()
     attrs.update({
         "title": f"{base.title}: sweep over {', '.join(p.keys)}",
         "scene": base.to_toml(),
@@ -707,7 +647,7 @@ def combine(p, results, reused=0):
                    f"from a checkpoint)",
     })
     ds = xr.Dataset({k: v for k, v in data.items()}, coords=coords)
-    ds.attrs.update({k: output._clean_attr(v) for k, v in attrs.items()})
+    ds.attrs.update({k: output.clean_attr(v) for k, v in attrs.items()})
     ds.attrs.setdefault("Conventions", output.CONVENTIONS)
     return ds
 

@@ -80,12 +80,13 @@ import csv
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 from scipy.optimize import least_squares
+
+from .output import write_atomic
 
 SINGULAR_RATIO = 1e-7
 MAX_REL_STDERR = 1.0
@@ -650,9 +651,9 @@ def _jsonable(x):
     return x
 
 
-def write_json(results, path):
-    """Write results as strict JSON (nan and inf become null) to a temporary file in the
-    same folder, then rename it into place.
+def write_json(results, path, overwrite=False):
+    """Write results as strict JSON (nan and inf become null), atomically
+    (:func:`glassgrain.output.write_atomic`; an existing file only with ``overwrite``).
 
     The file maps each law to its result ({"params": {NAME: {"value", "stderr"}},
     "chi2_red", "aic", "converged", ...}); where the AICs are comparable each result also
@@ -667,13 +668,5 @@ def write_json(results, path):
     for rank, row in enumerate(ranking, 1):
         doc[row["law"]].update(aic_rank=rank, delta_aic=row["delta_aic"],
                                akaike_weight=row["weight"])
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".glassgrain-", suffix=".json.part", dir=folder)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(_jsonable(doc), f, indent=2, allow_nan=False)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    text = json.dumps(_jsonable(doc), indent=2, allow_nan=False)
+    write_atomic(path, text.encode(), overwrite=overwrite)

@@ -24,7 +24,7 @@ from .schema import Fields, Param
 # [run] keys every model shares; the model's run_options add their own.
 RUN_KEYS = ("engine", "seed", "times", "observables")
 SEED = Param("the run's root seed (entropy of a SeedSequence)", "integer", low=0,
-             high=2**63 - 1)
+             high=math.inf)
 
 
 @dataclass(frozen=True)
@@ -172,6 +172,7 @@ def set_dotted(table, key, value, source=""):
 def from_table(table, source=""):
     """Validate a parsed scene table into a :class:`Scene`."""
     top = Fields(table, "", source)
+    _require(top, "scene", "model", "run")
     sc = top.sub("scene")
     name = sc.string("name")
     title = sc.string("title", name)
@@ -179,6 +180,8 @@ def from_table(table, source=""):
     m = top.sub("model")
     kind = m.choice("kind", registry.kinds())
     spec = registry.get(kind)
+    if spec.driven:
+        _require(top, "protocol")
     model = _parse_model(spec, m)
 
     sections = ["scene", "model", "run", "output"]
@@ -200,6 +203,14 @@ def from_table(table, source=""):
     if spec.check is not None:
         spec.check(scene)
     return scene
+
+
+def _require(top, *sections):
+    """A missing section is named as such (not blamed on a misspelt neighbour)."""
+    for section in sections:
+        if not top.has(section):
+            top.fail(section, "the [[protocol]] steps are missing" if section == "protocol"
+                     else f"the [{section}] section is missing")
 
 
 def _parse_model(spec, m):

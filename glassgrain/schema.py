@@ -49,6 +49,7 @@ class Param:
     key: str | None = None      # the TOML key, where it differs from the field name
     union: tuple = ()           # type "union": the dataclasses a tagged table may name
     tag: str = "kind"           # type "union": the key naming the member
+    axis: bool = False          # the value fixes the length of an output axis
 
     def __post_init__(self):
         if self.type not in TYPES:

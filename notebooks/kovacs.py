@@ -31,7 +31,7 @@ scene = glassgrain.load_scene(ROOT / "protocols" / "kovacs_glass.toml")
 runs = {T1: glassgrain.run(scene, engine="master", overrides={"protocol[0].T1": T1})
         for T1 in (1.3, 1.2, 1.1)}
 T2 = scene.protocol[0].T2
-E_eq = T2 * scene.family.Tg / (T2 - scene.family.Tg)
+E_eq = T2 * scene.model.Tg / (T2 - scene.model.Tg)
 for T1, ds in runs.items():
     dep = ds["energy"] - E_eq
     j = int(np.argmax(np.abs(dep.values)))

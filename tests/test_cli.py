@@ -214,7 +214,7 @@ def test_run_writes_netcdf_stochastic(tmp_path, capsys):
     expected = glassgrain.load_scene(scene_path).with_overrides(
         {"run.subsystems": 500, "run.replicas": 2, "run.seed": 17})
     assert scene.run == expected.run
-    assert scene.protocol == expected.protocol and scene.family == expected.family
+    assert scene.protocol == expected.protocol and scene.model == expected.model
 
 
 def test_run_writes_netcdf_master(tmp_path, capsys):
@@ -308,8 +308,10 @@ def test_failed_write_leaves_nothing(tmp_path, monkeypatch, capsys):
     scene_path = _write(tmp_path, SCENE)
     out = tmp_path / "out.nc"
     monkeypatch.setattr(xr.Dataset, "to_netcdf", _failing_to_netcdf(OSError("disk full")))
-    with pytest.raises(OSError, match="disk full"):
-        cli.main(["run", str(scene_path), "-o", str(out), "--subsystems", "200"])
+    # an OS error at write time is a user error: one line naming the file, status 2
+    code = cli.main(["run", str(scene_path), "-o", str(out), "--subsystems", "200"])
+    err = capsys.readouterr().err
+    assert code == 2 and "disk full" in err and str(out) in err and "Traceback" not in err
     assert not out.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.toml"], (
         "a partial or temporary file was left behind")

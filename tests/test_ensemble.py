@@ -19,9 +19,10 @@ import pytest
 import xarray as xr
 
 import glassgrain
-from glassgrain import cli, ensemble
+from glassgrain import checkpoint, cli, ensemble
 from glassgrain import rng as rng_mod
-from glassgrain.scene import SceneError, parse_value
+from glassgrain.errors import SceneError
+from glassgrain.scene import parse_value
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -319,20 +320,20 @@ def test_mismatched_checkpoint_exits_2(tmp_path, capsys):
     folder = tmp_path / "out.nc.checkpoint"
     folder.mkdir()
     other = ensemble.plan(glassgrain.load_scene(scene), {"model.Tg": [0.9, 1.2]})
-    (folder / ensemble.MANIFEST).write_text(json.dumps(other.manifest()))
-    before = (folder / ensemble.MANIFEST).read_text()
+    (folder / checkpoint.MANIFEST).write_text(json.dumps(other.manifest()))
+    before = (folder / checkpoint.MANIFEST).read_text()
     code = cli.main(["sweep", str(scene), "--param", "model.Tg=0.9,1.1", "-o", str(out)])
     err = capsys.readouterr().err
     assert code == 2
     assert str(folder) in err and "parameters" in err
-    assert not out.exists() and (folder / ensemble.MANIFEST).read_text() == before
+    assert not out.exists() and (folder / checkpoint.MANIFEST).read_text() == before
     # the same sweep with another seed is another sweep, too
     code = cli.main(["sweep", str(scene), "--param", "model.Tg=0.9,1.2", "--seed", "8",
                      "-o", str(out)])
     err = capsys.readouterr().err
     assert code == 2 and "seed_entropy" in err
     # a folder with files but no manifest is not taken for a checkpoint
-    (folder / ensemble.MANIFEST).unlink()
+    (folder / checkpoint.MANIFEST).unlink()
     (folder / "notes.txt").write_text("mine")
     assert cli.main(["sweep", str(scene), "--param", "model.Tg=0.9,1.2",
                      "-o", str(out)]) == 2

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import pathlib
+import tomllib
 
 import numpy as np
 import pytest
@@ -48,7 +49,7 @@ def shrink_overrides(scene):
     """--set options that cut every fixed duration to DURATION_CAP and, where the protocol
     has a fixed end, spread 11 output times over the shortened protocol."""
     sets = []
-    for i, step in enumerate(scene.table["protocol"]):
+    for i, step in enumerate(tomllib.loads(scene.text)["protocol"]):
         if "duration" in step and step["duration"] > DURATION_CAP:
             sets.append(f"protocol[{i}].duration={_toml(DURATION_CAP)}")
     # Each segment carries its step's duration, so the shortened end is a sum of caps.
@@ -76,7 +77,7 @@ def test_protocol_file_validates(path):
     assert scene.source == str(path)
     assert scene.name and scene.title
     assert len(scene.protocol) >= 1
-    assert scene.run.observables
+    assert scene.save.observables
     assert scene.output_path.endswith(".nc")
     sched = scene.schedule
     assert sched.n_steps == len(expand(scene.protocol))
@@ -102,10 +103,10 @@ def test_protocol_file_runs_small_stochastic(path, tmp_path, capsys):
     ran = glassgrain.loads_scene(ds.attrs["scene"])
     assert ran.run.subsystems == 500 and ran.run.replicas == 2
     assert all(d <= DURATION_CAP for d in ran.schedule.duration if not math.isnan(d))
-    for req in scene.run.observables:
+    for req in scene.save.observables:
         assert req.name in ds.data_vars, f"{req.name} missing from {path.name}'s output"
-    means = scene.family.mean_observables()
-    for name in (r.name for r in scene.run.observables if r.name in means):
+    means = scene.model.mean_observables()
+    for name in (r.name for r in scene.save.observables if r.name in means):
         vals = _finite_where_running(ds, name)
         assert vals.size and np.all(np.isfinite(vals)), f"{name} not finite while running"
     # the drive in force is one of the protocol's drive values
@@ -125,11 +126,11 @@ def test_protocol_file_runs_master_as_shipped(path):
     ds = glassgrain.run(scene, engine="master")
     assert "replica" not in ds.dims
     assert ds.attrs["engine"] == "master"
-    assert ds.sizes["time"] == len(scene.run.times)
-    for req in scene.run.observables:
+    assert ds.sizes["time"] == len(scene.save.times)
+    for req in scene.save.observables:
         assert req.name in ds.data_vars
-    means = scene.family.mean_observables()
-    for name in (r.name for r in scene.run.observables if r.name in means):
+    means = scene.model.mean_observables()
+    for name in (r.name for r in scene.save.observables if r.name in means):
         vals = _finite_where_running(ds, name)
         assert vals.size and np.all(np.isfinite(vals)), f"{name} not finite while running"
     assert np.all(np.diff(ds["step_start"].values) > 0)
@@ -146,7 +147,7 @@ def test_josserand_trigger_switches_at_the_target(path):
     reached from below (the packing starts loose, density 1 - 3/4)."""
     scene = glassgrain.load_scene(path)
     target = scene.protocol[0].until.reaches
-    assert scene.run.times_from_step == 1
+    assert scene.save.from_step == 1
     ds = glassgrain.run(scene, engine="stochastic", subsystems=2000, replicas=2)
     switch = ds["step_start"].values[:, 1]
     assert np.all(np.isfinite(switch)) and np.all(switch > 0)
@@ -286,7 +287,7 @@ def test_scene_steps_compile_like_the_classes():
     s = scene.schedule
     assert s.n_segments == 41
     # the shipped output times are the ends of the 41 stairs
-    np.testing.assert_allclose(np.cumsum(s.duration), scene.run.times)
+    np.testing.assert_allclose(np.cumsum(s.duration), scene.save.times)
 
 
 # -- experiment steps: sugar over holds and triggers ------------------------------------
@@ -324,5 +325,5 @@ def test_kovacs_scene_targets_the_equilibrium_energy_at_T2():
     text = (ROOT / "protocols" / "kovacs_glass.toml").read_text()
     scene = glassgrain.loads_scene(text)
     step = scene.protocol[0]
-    Tg = scene.family.Tg
+    Tg = scene.model.Tg
     assert step.target == pytest.approx(step.T2 * Tg / (step.T2 - Tg), rel=1e-15)

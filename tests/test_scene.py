@@ -18,7 +18,8 @@ import pytest
 
 import glassgrain
 from glassgrain import cli
-from glassgrain.scene import SceneError, load_scene, loads_scene
+from glassgrain.errors import SceneError
+from glassgrain.scene import load_scene, loads_scene
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PROTOCOLS = sorted((ROOT / "protocols").glob("*.toml"))
@@ -278,7 +279,7 @@ def test_base_scenes_are_valid(base):
 
 def test_base_glass_scene_fields():
     scene = loads_scene(GLASS, "glass.toml")
-    assert scene.family == glassgrain.Glass(Tg=1.0, tau0=1.0)
+    assert scene.model == glassgrain.Glass(Tg=1.0, tau0=1.0)
     assert scene.protocol == (glassgrain.Hold(0.8, duration=10.0),
                               glassgrain.Hold(1.2, duration=5.0),
                               glassgrain.Staircase(1.2, 2.0, 3, 5.0))
@@ -407,7 +408,7 @@ def test_round_trip_keeps_overrides():
                                                           "protocol[1].T": 1.5})
     again = loads_scene(scene.to_toml(), "g.toml")
     assert again == scene
-    assert again.family.Tg == 0.8 and again.protocol[1].drive == 1.5
+    assert again.model.Tg == 0.8 and again.protocol[1].drive == 1.5
 
 
 # -- overrides -------------------------------------------------------------------------
@@ -416,14 +417,14 @@ def test_with_overrides_changes_exactly_those_fields():
     scene = loads_scene(GLASS, "g.toml")
     before = scene.to_toml()
     new = scene.with_overrides({"model.Tg": 0.8, "protocol[1].T": 1.5})
-    assert new.family.Tg == 0.8
-    assert new.protocol[1] == glassgrain.Hold(1.5, duration=5.0)
-    expected = dataclasses.replace(
-        scene, family=dataclasses.replace(scene.family, Tg=0.8),
-        protocol=(scene.protocol[0], glassgrain.Hold(1.5, duration=5.0), scene.protocol[2]))
-    assert new == expected
+    assert new.model == dataclasses.replace(scene.model, Tg=0.8)
+    assert new.protocol == (scene.protocol[0], glassgrain.Hold(1.5, duration=5.0),
+                            scene.protocol[2])
+    for name in ("name", "title", "kind", "initial", "run", "save", "output_path"):
+        assert getattr(new, name) == getattr(scene, name), name
+    assert new != scene
     # The original scene is untouched (overrides work on a copy of its table).
-    assert scene.family.Tg == 1.0 and scene.protocol[1].drive == 1.2
+    assert scene.model.Tg == 1.0 and scene.protocol[1].drive == 1.2
     assert scene.to_toml() == before
     # In the TOML text only the two values differ.
     diff = [(a, b) for a, b in zip(before.splitlines(), new.to_toml().splitlines()) if a != b]
@@ -440,8 +441,8 @@ def test_overrides_at_load_match_with_overrides(tmp_path):
 def test_override_run_times_and_observables():
     scene = loads_scene(GLASS, "g.toml").with_overrides(
         {"run.times": {"linear": [1.0, 5.0, 5]}, "run.observables": ["energy"]})
-    assert scene.run.times == (1.0, 2.0, 3.0, 4.0, 5.0)
-    assert [r.name for r in scene.run.observables] == ["energy"]
+    assert scene.save.times == (1.0, 2.0, 3.0, 4.0, 5.0)
+    assert [r.name for r in scene.save.observables] == ["energy"]
 
 
 @pytest.mark.parametrize("key, value, path", [

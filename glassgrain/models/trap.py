@@ -96,7 +96,7 @@ def parse_initial(f, family, drive):
 class RunOptions:
     subsystems: int = param(10_000, type="integer", low=1, high=10**9,
                             doc="subsystems (traps) per system (stochastic engine)")
-    replicas: int = param(1, type="integer", low=1,
+    replicas: int = param(1, type="integer", low=1, axis=True,
                           doc="independent systems (stochastic engine)")
     trigger_rtol: float = param(1e-3, low=0.0, high=0.1,
                                 doc="relative tolerance on the time a trigger fires")

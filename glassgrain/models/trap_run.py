@@ -3,9 +3,10 @@ out, the same layout from both engines.
 
 Dims ``replica`` (stochastic engine only) and ``time``; the drive in force and the active
 protocol step as coordinates along time (``step_index``; -1 after the protocol's end);
-``step_start``; one variable per requested observable. The global attributes say what a
-figure needs: the family, the drive's name, the protocol step kinds and, for each trigger
-observable, its equilibrium value at each basic step's drive (nan where there is none).
+``step_start``; one variable per requested observable. The Dataset says what a figure
+needs: the family, the drive's name and the protocol step kinds (attributes) and, for each
+trigger observable, its equilibrium value at each basic step's drive (coordinates
+``equilibrium_<observable>`` along ``step``, nan where there is none).
 """
 
 from __future__ import annotations
@@ -103,8 +104,9 @@ def _variables(scene, sol, lead):
 
 
 def _step_equilibria(scene):
-    """attrs ``equilibrium_<observable>``: the observable's equilibrium value at each
-    basic step's drive (nan for staircases, cycles and drives without equilibrium)."""
+    """Coordinates ``equilibrium_<observable>`` along ``step``: the observable's
+    equilibrium value at each basic step's drive (nan for staircases, cycles and drives
+    without an equilibrium): the reference lines of the memory figures."""
     from ..protocol import expand
     family = scene.model
     out = {}
@@ -114,7 +116,10 @@ def _step_equilibria(scene):
         for s in steps:
             eq = family.equilibrium_mean_state(s.drive) if isinstance(s, Hold) else None
             values.append(np.nan if eq is None else float(m.from_state_mean(eq)))
-        out[f"equilibrium_{name}"] = np.array(values)
+        out[f"equilibrium_{name}"] = (("step",), np.array(values),
+                                      {"long_name": f"equilibrium {m.long_name} at the "
+                                                    f"step's drive (nan: none)",
+                                       "units": m.units})
     return out
 
 
@@ -149,6 +154,7 @@ def _result(scene, sol, stochastic, extra_attrs):
                   "units": "1"}),
         "step_description": (("step",), np.array(schedule.descriptions, dtype=object),
                              {"long_name": "protocol step"}),
+        **_step_equilibria(scene),
     }
     if stochastic:
         coords["replica"] = (("replica",), np.arange(scene.run.replicas), {"units": "1"})
@@ -172,7 +178,6 @@ def _result(scene, sol, stochastic, extra_attrs):
         "drive_name": family.drive,
         "state_name": family.state,
         "protocol_step_kinds": " ".join(s.kind for s in scene.protocol),
-        **_step_equilibria(scene),
         **{f"model_{k}": v for k, v in family.parameters().items()},
         "ramp_treatment": "piecewise-constant drive: ramps are staircases, resolution in "
                           "step_description",
