@@ -117,7 +117,8 @@ def _cmd_fit(args, parser):
                     ds.load()
             except (OSError, ValueError) as e:
                 raise ValueError(f"cannot read {path} as netCDF: {e}") from None
-            results = fits.fit_dataset(ds, args.var, args.law)
+            results = (fits.fit_dataset(ds, law=args.law) if args.var is None else
+                       fits.fit_dataset(ds, args.var, args.law))
     except (ValueError, KeyError, OSError) as e:
         message = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
         raise FitError(path, "", message.strip("'\"")) from None
@@ -195,7 +196,7 @@ def build_parser():
                         "--set 'protocol[1].T=1.5'")
     r.add_argument("--overwrite", action="store_true", help="replace an existing output")
     r.add_argument("--checkpoint", action="store_true",
-                   help="stochastic engine: save each replica after every protocol block "
+                   help="for engines that checkpoint: save the state as the run goes "
                         "in OUT.nc.checkpoint/; the same command resumes after a crash")
     r.set_defaults(func=_cmd_run)
 
@@ -205,11 +206,12 @@ def build_parser():
     c.set_defaults(func=_cmd_check)
 
     f = sub.add_parser("fit", help="fit compaction laws to a run (.nc) or measured data "
-                                   "(.csv: time, density[, sigma])")
+                                   "(.csv with a header: time, the fitted column[, sigma])")
     f.add_argument("file")
     f.add_argument("--law", default="all",
-                   choices=("knight", "stretched", "power", "free_volume", "all"))
-    f.add_argument("--var", default="density", help="variable of a .nc file to fit")
+                   help="the law to fit, or all (default); a misspelt name lists the laws")
+    f.add_argument("--var", help="variable of a .nc file to fit (default: the compaction "
+                                 "curve glassgrain.fits fits by default)")
     f.add_argument("-o", "--output", help="write the results as JSON")
     f.add_argument("--overwrite", action="store_true")
     f.set_defaults(func=_cmd_fit)
@@ -240,7 +242,7 @@ def build_parser():
     w.add_argument("--overwrite", action="store_true", help="replace an existing output")
     w.set_defaults(func=_cmd_sweep)
 
-    b = sub.add_parser("bench", help="print kernel and master-engine speed figures")
+    b = sub.add_parser("bench", help="print speed and work-precision figures")
     b.add_argument("--quick", action="store_true", help="small sizes, for a smoke test")
     b.set_defaults(func=_cmd_bench)
     return p

@@ -38,7 +38,8 @@ def choose_engine(scene):
         return scene.spec.choose_engine(scene.run.engine, scene.save.observables,
                                         scene.model)
     except ValueError as e:
-        raise SceneError(scene.source, "run.observables", str(e)) from None
+        where = "run.observables" if scene.run.engine == "auto" else "run.engine"
+        raise SceneError(scene.source, where, str(e)) from None
 
 
 def run_identity(scene):

@@ -54,6 +54,7 @@ class ObservableSpec:
     kind: str
     doc: str
     options: type | None = None      # a dataclass of schema params, or None
+    example: dict | None = None      # options for the contract tests, where some are required
 
     def __post_init__(self):
         if self.kind not in OBSERVABLE_KINDS:
@@ -129,10 +130,16 @@ class ModelSpec:
     def choose_engine(self, asked, requests, model):
         """(engine name, reason): ``asked`` as given, or for ``auto`` the first engine
         (in the spec's order) that computes every requested observable's kind."""
-        if asked != "auto":
-            return asked, "as asked"
         observables = self.observables(model)
         kinds = {observables[r.name].kind for r in requests}
+        if asked != "auto":
+            missing = sorted(r.name for r in requests
+                             if observables[r.name].kind not in self.engine(asked).kinds)
+            if missing:
+                raise ValueError(f"the {asked} engine cannot compute {', '.join(missing)}; "
+                                 f"use auto or an engine that computes "
+                                 f"{', '.join(sorted(kinds))} observables")
+            return asked, "as asked"
         for e in self.engines:
             if kinds <= set(e.kinds):
                 names = sorted(kinds)

@@ -215,7 +215,7 @@ def _require(top, *sections):
 
 def _parse_model(spec, m):
     """The model's parameter object: its dataclass, or for a model with variants the
-    one the ``variant_key`` names (the trap model's ``family``)."""
+    one the ``variant_key`` names (e.g. a family)."""
     variants = spec.variants()
     if len(variants) == 1 and not isinstance(spec.params, tuple):
         return schema.build(variants[0], m, exclude=("kind",))

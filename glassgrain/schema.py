@@ -361,7 +361,7 @@ def build(cls, fields, exclude=(), context=None):
         The table; keys in ``exclude`` (e.g. ``kind``) are read by the caller.
     context : optional
         Passed to ``cls.resolve(context)`` when the class defines it (options whose
-        defaults or bounds depend on the model, e.g. a histogram's default range).
+        defaults or bounds depend on the model, e.g. a default range of bins).
 
     Raises
     ------

@@ -174,7 +174,8 @@ def observables(family):
                                          f"{family.state}", HistogramOptions),
         "correlation": registry.ObservableSpec(
             "correlation", "mean", "Pi(t_w + lag, t_w): fraction with no hop in "
-                                   "(t_w, t_w + lag]", CorrelationOptions),
+                                   "(t_w, t_w + lag]", CorrelationOptions,
+            example={"t_w": [1.0, 2.0], "lags": {"log": [0.1, 5.0, 4]}}),
         "trace": registry.ObservableSpec(
             "trace", "fluctuation", f"{family.state} of single subsystems against time",
             TraceOptions),

@@ -1,0 +1,258 @@
+"""The model registry's contract, for every registered model, and a toy model registered
+from here that runs through every generic layer with no change to the package.
+
+The contract tests are parametrised over ``registry.specs()``: a model added to the
+registry is tested by them without anyone writing new tests (HOOMD's ``_classes``,
+diffrax's ``all_ode_solvers``). What they check:
+
+- every declared parameter has a doc line, and a value below its lower bound (or not
+  among its choices) raises FieldError naming that field, from Python and from a scene;
+- each model's example scene runs on each of its engines, and the Dataset round-trips
+  through netCDF unchanged;
+- each observable, asked for alone (with its example options), runs on the engine
+  ``auto`` picks, and that engine declares the observable's kind;
+- ``auto`` picks an engine that computes fluctuations when one is asked for;
+- the generic modules never name a model kind, variant, observable or engine.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+import re
+import tomllib
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import glassgrain
+from glassgrain import cli, registry, schema
+from glassgrain.errors import FieldError, SceneError
+from glassgrain.scene import dump_toml, loads_scene
+
+import telegraph
+
+PACKAGE = pathlib.Path(glassgrain.__file__).resolve().parent
+GENERIC = ("scene.py", "engine.py", "output.py", "ensemble.py", "cli.py", "plot.py",
+           "checkpoint.py", "saveat.py", "schema.py", "errors.py", "plotkit.py")
+
+
+@pytest.fixture
+def toy():
+    registry.register(telegraph.SPEC, replace=True)
+    yield telegraph.SPEC
+    registry.unregister(telegraph.KIND)
+
+
+def _all_specs():
+    return list(registry.specs())
+
+
+SPECS = _all_specs()
+SPEC_IDS = [s.kind for s in SPECS]
+
+
+def _variants():
+    return [(s, cls) for s in SPECS for cls in s.variants()]
+
+
+# -- parameters ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("spec, cls", _variants(),
+                         ids=[f"{s.kind}-{c.__name__}" for s, c in _variants()])
+def test_declared_parameters_are_documented_and_enforced(spec, cls):
+    assert schema.params_of(cls), f"{cls.__name__} declares no parameter"
+    for f, p in schema.params_of(cls):
+        assert p.doc.strip(), f"{cls.__name__}.{f.name} has no doc line"
+        if f.default is dataclasses.MISSING:
+            continue
+        bad = None
+        if p.type == "number" and p.low is not None:
+            bad = p.low if p.low_open else p.low - 1.0
+        elif p.type == "integer" and p.low is not None:
+            bad = int(p.low) - 1
+        elif p.type == "choice":
+            bad = "no-such-choice"
+        if bad is None:
+            continue
+        with pytest.raises(FieldError) as info:
+            cls(**{f.name: bad})
+        assert info.value.field == f.name
+
+
+@pytest.mark.parametrize("spec", SPECS, ids=SPEC_IDS)
+def test_bad_parameter_in_a_scene_names_its_path(spec):
+    table = tomllib.loads(spec.example)
+    model = table["model"]
+    cls = spec.variants()[0] if len(spec.variants()) == 1 else next(
+        c for c in spec.variants() if c.TAG == model[spec.variant_key])
+    for f, p in schema.params_of(cls):
+        if p.type == "number" and p.low is not None:
+            model[schema.toml_key(f, p)] = p.low if p.low_open else p.low - 1.0
+            with pytest.raises(SceneError) as info:
+                loads_scene(dump_toml(table), "bad.toml")
+            assert info.value.path == f"model.{schema.toml_key(f, p)}"
+            return
+    pytest.skip(f"{spec.kind}: no bounded number parameter")
+
+
+# -- example scenes and engines --------------------------------------------------------------
+
+def _engine_cases():
+    return [(s, e.name) for s in SPECS for e in s.engines]
+
+
+@pytest.mark.parametrize("spec, engine", _engine_cases(),
+                         ids=[f"{s.kind}-{e}" for s, e in _engine_cases()])
+def test_example_runs_on_each_engine_and_round_trips(tmp_path, spec, engine):
+    scene = loads_scene(spec.example, f"{spec.kind}.toml")
+    ds = glassgrain.run(scene, engine=engine)
+    assert ds.attrs["model_kind"] == spec.kind and ds.attrs["engine"] == engine
+    path = glassgrain.write_netcdf(ds, tmp_path / "out.nc")
+    back = xr.load_dataset(path)
+    for name, var in ds.variables.items():
+        a, b = np.asarray(var.values), np.asarray(back[name].values)
+        if a.dtype.kind in "fc":
+            np.testing.assert_array_equal(a, b, err_msg=name)
+        else:
+            assert (a == b).all(), name
+    assert spec.figure_for(back) in [f.name for f in spec.figures]
+
+
+def _observable_cases():
+    out = []
+    for s in SPECS:
+        model = loads_scene(s.example, "x.toml").model
+        out.extend((s, name) for name in s.observables(model))
+    return out
+
+
+@pytest.mark.parametrize("spec, name", _observable_cases(),
+                         ids=[f"{s.kind}-{n}" for s, n in _observable_cases()])
+def test_each_observable_alone(spec, name):
+    base = loads_scene(spec.example, "x.toml")
+    obs = spec.observables(base.model)[name]
+    assert obs.doc.strip()
+    request = {"name": name, **(obs.example or {})}
+    scene = base.with_overrides({"run.observables": [request]})
+    engine, _ = glassgrain.choose_engine(scene)
+    assert obs.kind in spec.engine(engine).kinds
+    ds = glassgrain.run(scene)
+    made = [v for v in ds.data_vars if v == name or v.startswith(name + "_")]
+    assert made, f"{name}: no variable in {sorted(ds.data_vars)}"
+    for v in made:
+        assert ds[v].attrs.get("long_name"), v
+
+
+def test_auto_picks_an_engine_for_fluctuations():
+    spec = registry.get("trap")
+    base = loads_scene(spec.example, "x.toml")
+    assert glassgrain.choose_engine(base)[0] == "master"
+    traced = base.with_overrides({"run.observables": ["energy", "trace"]})
+    engine, reason = glassgrain.choose_engine(traced)
+    assert engine == "stochastic" and "fluctuation" in reason
+    ds = glassgrain.run(traced)
+    assert ds["trace"].dims == ("replica", "subsystem", "time")
+    with pytest.raises(SceneError):
+        glassgrain.run(traced, engine="master")
+
+
+# -- the toy model, through every layer ---------------------------------------------------
+
+def test_toy_model_exact_engine_matches_formula(toy, tmp_path):
+    scene = loads_scene(telegraph.EXAMPLE, "toy.toml")
+    assert glassgrain.choose_engine(scene)[0] == "exact"
+    ds = glassgrain.run(scene)
+    # closed form by hand: hold h = 0.5 (p_eq = 1/2, rate 2) for 1, then stairs h = 1, 2, 3
+    t = ds["time"].values
+    m = scene.model
+    expect = []
+    for ti in t:
+        p, start = 0.0, 0.0
+        for h, d in ((0.5, 1.0), (1.0, 0.5), (2.0, 0.5), (3.0, 0.5)):
+            s = min(max(ti - start, 0.0), d)
+            eq, r = m.p_eq(h), m.k_on * h + m.k_off
+            p = eq + (p - eq) * math.exp(-r * s)
+            start += d
+        expect.append(p)
+    np.testing.assert_allclose(ds["occupation"].values, expect, rtol=1e-12)
+
+
+def test_toy_model_sampled_agrees_with_exact(toy):
+    scene = loads_scene(telegraph.EXAMPLE, "toy.toml")
+    exact = glassgrain.run(scene)["occupation"].values
+    ds = glassgrain.run(scene, engine="sampled")
+    sampled = ds["occupation"].values                   # (replica, time)
+    n = scene.run.units * sampled.shape[0]
+    se = np.sqrt(exact * (1 - exact) / n)
+    z = (sampled.mean(axis=0) - exact) / se
+    # two-sided p = 1e-3 with Bonferroni over the output times
+    from scipy import stats
+    limit = stats.norm.isf(0.5e-3 / z.size)
+    assert np.max(np.abs(z)) < limit, z
+
+
+def test_toy_model_through_cli_plot_and_sweep(toy, tmp_path, capsys):
+    path = tmp_path / "toy.toml"
+    path.write_text(telegraph.EXAMPLE)
+    assert cli.main(["check", str(path)]) == 0
+    assert "engine exact" in capsys.readouterr().out
+    out = tmp_path / "toy.nc"
+    assert cli.main(["run", str(path), "-o", str(out)]) == 0
+    ds = xr.load_dataset(out)
+    assert ds.attrs["model_kind"] == "telegraph"
+    png = tmp_path / "toy.png"
+    assert cli.main(["plot", str(out), "-o", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    sweep = tmp_path / "sweep.nc"
+    assert cli.main(["sweep", str(path), "--param", "model.k_on=1,2", "-o",
+                     str(sweep)]) == 0
+    sw = xr.load_dataset(sweep)
+    single = glassgrain.run(str(path), overrides={"model.k_on": 2.0})
+    np.testing.assert_array_equal(sw["occupation"].sel(model_k_on=2.0).values,
+                                  single["occupation"].values)
+    assert cli.main(["run", str(path), "--engine", "exakt", "-o",
+                     str(tmp_path / "x.nc")]) == 2
+    assert 'did you mean "exact"' in capsys.readouterr().err
+
+
+def test_toy_model_fluctuation_goes_to_the_sampler(toy):
+    scene = loads_scene(telegraph.EXAMPLE, "toy.toml").with_overrides(
+        {"run.observables": ["occupation", "occupation_spread"]})
+    assert glassgrain.choose_engine(scene)[0] == "sampled"
+    ds = glassgrain.run(scene)
+    assert ds["occupation_spread"].dims == ("time",)
+
+
+def test_run_does_not_mutate_the_scene():
+    for spec in SPECS:
+        scene = loads_scene(spec.example, "x.toml")
+        before = (repr(scene.model), scene.text, repr(scene.save), repr(scene.run))
+        glassgrain.run(scene)
+        assert (repr(scene.model), scene.text, repr(scene.save), repr(scene.run)) == before
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            scene.model.__setattr__(schema.params_of(scene.model)[0][0].name, 1)
+
+
+# -- the generic layers never name a model -------------------------------------------------
+
+def _names():
+    words = set()
+    for spec in SPECS:
+        words.add(spec.kind)
+        words.update(getattr(c, "TAG", "") for c in spec.variants())
+        for cls in spec.variants():
+            words.update(spec.observables(cls()))
+        words.update(spec.engine_names())
+    return sorted(w for w in words if w)
+
+
+@pytest.mark.parametrize("module", GENERIC)
+def test_generic_module_names_no_model(module):
+    path = PACKAGE / module
+    text = path.read_text()
+    found = [w for w in _names()
+             if re.search(rf"(?<![A-Za-z_]){re.escape(w)}(?![A-Za-z_])", text)]
+    assert not found, f"{module} names {found}"
