@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
 
 import numpy as np
 import pytest
@@ -17,7 +18,9 @@ import xarray as xr
 
 import glassgrain
 from glassgrain import cli
-from glassgrain.engine import RunCheckpoint
+from glassgrain.checkpoint import CheckpointStore
+from glassgrain.engine import run_identity
+from glassgrain.scene import dump_toml
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 KOVACS = ROOT / "protocols" / "kovacs_glass.toml"
@@ -49,17 +52,17 @@ def test_crash_after_some_blocks_then_resume_is_identical(tmp_path, monkeypatch)
     plain = glassgrain.run(scene, **kw)
     folder = tmp_path / "ck"
     saves = {"n": 0}
-    original = RunCheckpoint.save
+    original = CheckpointStore.save_arrays
 
-    def dying_save(self, rep, state):
-        original(self, rep, state)
+    def dying_save(self, name, arrays):
+        original(self, name, arrays)
         saves["n"] += 1
         if saves["n"] == 3:
             raise Crash
-    monkeypatch.setattr(RunCheckpoint, "save", dying_save)
+    monkeypatch.setattr(CheckpointStore, "save_arrays", dying_save)
     with pytest.raises(Crash):
         glassgrain.run(scene, checkpoint=folder, **kw)
-    monkeypatch.setattr(RunCheckpoint, "save", original)
+    monkeypatch.setattr(CheckpointStore, "save_arrays", original)
     assert sorted(os.listdir(folder)) == ["manifest.json", "replica-00000.npz",
                                           "replica-00001.npz"]
     resumed = glassgrain.run(scene, checkpoint=folder, **kw)
@@ -67,9 +70,9 @@ def test_crash_after_some_blocks_then_resume_is_identical(tmp_path, monkeypatch)
 
 
 def test_unseeded_run_resumes_with_its_recorded_entropy(tmp_path):
-    small = glassgrain.load_scene(KOVACS).with_overrides(SMALL)
-    del small.table["run"]["seed"]
-    unseeded = glassgrain.loads_scene(small.to_toml(), "k.toml")
+    table = tomllib.loads(glassgrain.load_scene(KOVACS).with_overrides(SMALL).to_toml())
+    del table["run"]["seed"]
+    unseeded = glassgrain.loads_scene(dump_toml(table), "k.toml")
     assert unseeded.run.seed is None
     folder = tmp_path / "ck"
     first = glassgrain.run(unseeded, engine="stochastic", replicas=2, subsystems=1000,
@@ -87,7 +90,8 @@ def test_folder_of_another_run_is_refused(tmp_path, capsys):
             "--set", "run.times={log=[1.0, 50.0, 5], from_step=1}", "--checkpoint"]
     folder = pathlib.Path(f"{out}.checkpoint")
     scene = glassgrain.load_scene(KOVACS).with_overrides({"model.Tg": 0.9})
-    RunCheckpoint(folder, scene).root(None)        # a manifest for a different scene
+    store = CheckpointStore(folder, run_identity(scene))  # a manifest for another scene
+    store.create(store.resume(None))
     status = cli.main(base)
     err = capsys.readouterr().err
     assert status == 2 and "belongs to another run" in err and str(folder) in err

@@ -53,7 +53,9 @@ from scipy import stats
 from glassgrain import protocol as pr
 from glassgrain import rng as grng
 from glassgrain.dynamics import kernel, master, trap
+from glassgrain.models.trap import CorrelationOptions, HistogramOptions
 from glassgrain.protocol import Hold, NowakCycle, Staircase, Trigger
+from glassgrain.saveat import SaveAt
 
 P_FALSE = 1e-3           # overall false-alarm probability of one test
 ACCURACY = 1e-7          # master accuracy: negligible against the statistical errors
@@ -66,17 +68,27 @@ GRANULAR = trap.Granular(k=2, phi_max=1.0, A0=3.0, A_exponent=1.0, rho_star=1.0,
 # ---------------------------------------------------------------------------------------
 # engines
 # ---------------------------------------------------------------------------------------
-def stochastic(family, steps, times, *, N, R, seed, initial_drive=None, **kw):
+# ``save``: a SaveAt, or output times (means only)
+def stochastic(family, steps, save, *, N, R, seed, initial_drive=None, **kw):
     root = grng.root_sequence(seed)
-    return kernel.simulate(family, pr.compile(steps), np.asarray(times, float),
+    return kernel.simulate(family, pr.compile(steps), save,
                            subsystems=N, replicas=R, initial_drive=initial_drive,
                            rng_for_replica=lambda i: grng.child_generator(root, i),
                            trigger_rtol=TRIGGER_RTOL, **kw)
 
 
-def deterministic(family, steps, times, *, initial_drive=None, accuracy=ACCURACY, **kw):
-    return master.solve(family, pr.compile(steps), np.asarray(times, float),
+def deterministic(family, steps, save, *, initial_drive=None, accuracy=ACCURACY, **kw):
+    return master.solve(family, pr.compile(steps), save,
                         initial_drive=initial_drive, accuracy=accuracy, **kw)
+
+
+def histogram(edges):
+    return HistogramOptions(edges=tuple(float(e) for e in edges))
+
+
+def correlation(t_w, lags):
+    return CorrelationOptions(t_w=tuple(float(t) for t in t_w),
+                              lags=tuple(float(v) for v in lags))
 
 
 # ---------------------------------------------------------------------------------------
@@ -228,21 +240,24 @@ G2_NR = dict(N=10_000, R=16)
 # Glass at T = 0.7 from the prior (aging): 270 hops per subsystem over 1e4, 4.3e7 hops.
 # Histogram in E and correlation Pi(t_w + lag, t_w) at waiting times 1..1000.
 G07 = dict(steps=[Hold(0.7, duration=1e4)], times=np.logspace(-1, 4, 16),
-           hist_edges=np.arange(0.0, 17.0, 1.0),
-           corr_tw=np.array([1.0, 10.0, 100.0, 1000.0]),
-           corr_lags=np.array([0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0]))
+           histogram=histogram(np.arange(0.0, 17.0, 1.0)),
+           correlation=correlation(
+               [1.0, 10.0, 100.0, 1000.0],
+               [0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0]))
 G07_NR = dict(N=10_000, R=16)
 
 # Granular at Gamma = 1 from the prior: 52 hops per subsystem over 1e5, 4.2e7 hops.
 GR1 = dict(steps=[Hold(1.0, duration=1e5)], times=np.logspace(0, 5, 16),
-           hist_edges=np.linspace(0.0, 1.0, 21),
-           corr_tw=np.array([10.0, 100.0, 1000.0, 1e4]),
-           corr_lags=np.array([1.0, 10.0, 100.0, 1e3, 1e4, 5e4]))
+           histogram=histogram(np.linspace(0.0, 1.0, 21)),
+           correlation=correlation([10.0, 100.0, 1000.0, 1e4],
+                                   [1.0, 10.0, 100.0, 1e3, 1e4, 5e4]))
 GR1_NR = dict(N=50_000, R=16)
 
 
-def _obs_kw(case):
-    return {k: case[k] for k in ("hist_edges", "corr_tw", "corr_lags") if k in case}
+def save_of(case):
+    """The case's SaveAt: its output times and the observables it requests."""
+    return SaveAt.of(case["times"], **{k: case[k] for k in ("histogram", "correlation")
+                                       if k in case})
 
 
 @functools.lru_cache(maxsize=None)
@@ -252,16 +267,16 @@ def run_case(name):
         "glass_T07": (G07, G07_NR, GLASS, 102, None),
         "granular_G1": (GR1, GR1_NR, GRANULAR, 103, None),
     }[name]
-    return stochastic(family, case["steps"], case["times"], seed=seed, initial_drive=init,
-                      **nr, **_obs_kw(case))
+    return stochastic(family, case["steps"], save_of(case), seed=seed, initial_drive=init,
+                      **nr)
 
 
 def compare_fixed(title, family, case, nr, st, *, steps=None, initial_drive=None,
                   accuracy=ACCURACY):
     """All observables of a fixed-schedule run against the master (possibly of another
     family or schedule, for the negative controls)."""
-    ms = deterministic(family, case["steps"] if steps is None else steps, case["times"],
-                       initial_drive=initial_drive, accuracy=accuracy, **_obs_kw(case))
+    ms = deterministic(family, case["steps"] if steps is None else steps, save_of(case),
+                       initial_drive=initial_drive, accuracy=accuracy)
     c = Comparisons(title)
     c.replica("mean_state (replica, t)", st.mean_state, ms.mean_state)
     c.replica("hops (replica, t)", st.hops, ms.hops)
@@ -297,9 +312,8 @@ def test_master_error_is_negligible_against_the_statistics():
     """The 1e-7 master differs from a 1e-8 run by < 2% of the stochastic standard error
     (the aging glass is the master's hardest case: rates over many decades)."""
     st = run_case("glass_T07")
-    kw = _obs_kw(G07)
-    a = deterministic(GLASS, G07["steps"], G07["times"], accuracy=ACCURACY, **kw)
-    b = deterministic(GLASS, G07["steps"], G07["times"], accuracy=ACCURACY / 10, **kw)
+    a = deterministic(GLASS, G07["steps"], save_of(G07), accuracy=ACCURACY)
+    b = deterministic(GLASS, G07["steps"], save_of(G07), accuracy=ACCURACY / 10)
     R, N = G07_NR["R"], G07_NR["N"]
     se = {
         "mean_state": st.mean_state.std(axis=0, ddof=1) / math.sqrt(R),
@@ -345,11 +359,11 @@ def test_glass_staircase_from_equilibrium_agrees():
     # Just before and after each stair change, and inside the stairs.
     times = np.sort(np.concatenate([np.arange(1, 5) * 100.0 + d for d in (-0.5, 0.5, 20.0)]
                                    + [[0.5, 20.0, 500.0]]))
-    kw = dict(corr_tw=np.array([50.0, 150.0, 290.0, 399.0]),
-              corr_lags=np.array([0.5, 2.0, 10.0, 50.0, 100.0]))
+    save = SaveAt.of(times, correlation=correlation([50.0, 150.0, 290.0, 399.0],
+                                                    [0.5, 2.0, 10.0, 50.0, 100.0]))
     N, R = 10_000, 16
-    st = stochastic(GLASS, steps, times, N=N, R=R, seed=201, initial_drive=3.0, **kw)
-    ms = deterministic(GLASS, steps, times, initial_drive=3.0, **kw)
+    st = stochastic(GLASS, steps, save, N=N, R=R, seed=201, initial_drive=3.0)
+    ms = deterministic(GLASS, steps, save, initial_drive=3.0)
     np.testing.assert_array_equal(st.drive, np.broadcast_to(ms.drive, st.drive.shape))
     c = Comparisons("glass staircase 3 -> 0.8")
     c.replica("mean_state (replica, t)", st.mean_state, ms.mean_state)
@@ -369,10 +383,10 @@ def test_glass_staircase_from_equilibrium_agrees():
 def test_granular_staircase_and_nowak_cycle_agree(name, steps, times):
     """Granular from the prior; about 20 hops per subsystem, N R = 6.4e5: 1.3e7 hops.
     The histogram checks the distribution across drive changes."""
-    kw = dict(hist_edges=np.linspace(0.0, 1.0, 21))
+    save = SaveAt.of(times, histogram=histogram(np.linspace(0.0, 1.0, 21)))
     N, R = 40_000, 16
-    st = stochastic(GRANULAR, steps, times, N=N, R=R, seed=202, **kw)
-    ms = deterministic(GRANULAR, steps, times, **kw)
+    st = stochastic(GRANULAR, steps, save, N=N, R=R, seed=202)
+    ms = deterministic(GRANULAR, steps, save)
     np.testing.assert_array_equal(st.drive, np.broadcast_to(ms.drive, st.drive.shape))
     c = Comparisons(f"granular {name}")
     c.replica("mean_state (replica, t)", st.mean_state, ms.mean_state)
@@ -517,6 +531,6 @@ def test_sharp_constant_drive_agrees(name):
     case, nr, family = {"glass_T2": (G2, G2_NR, GLASS), "glass_T07": (G07, G07_NR, GLASS),
                         "granular_G1": (GR1, GR1_NR, GRANULAR)}[name]
     nr = dict(N=8 * nr["N"], R=20)
-    st = stochastic(family, case["steps"], case["times"], seed=401, **nr, **_obs_kw(case))
+    st = stochastic(family, case["steps"], save_of(case), seed=401, **nr)
     c, _ = compare_fixed(f"SHARP {name}", family, case, nr, st)
     c.assert_agree()

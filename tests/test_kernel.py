@@ -24,12 +24,14 @@ from scipy import integrate, special, stats
 import twin
 from glassgrain import protocol, rng as grng
 from glassgrain.dynamics import kernel, trap
+from glassgrain.models.trap import CorrelationOptions, HistogramOptions, TraceOptions
 from glassgrain.protocol import Hold, Staircase, Trigger
+from glassgrain.saveat import SaveAt
 
 P_FALSE = 1e-3      # overall false-alarm probability of one statistical test
 
-FIELDS = ("mean_state", "hops", "histogram", "correlation", "step_start", "end_time",
-          "drive", "step", "switch_bracket")
+FIELDS = ("mean_state", "hops", "histogram", "correlation", "trace", "step_start",
+          "end_time", "drive", "step", "switch_bracket")
 
 
 def z_bound(m, p=P_FALSE):
@@ -42,10 +44,25 @@ def t_bound(m, dof, p=P_FALSE):
     return stats.t.isf(p / (2.0 * m), dof)
 
 
-def run(family, steps, times, *, seed=2024, initial_drive=None, subsystems=200,
+def save_at(times, *, edges=None, t_w=None, lags=None, trace=None):
+    """A SaveAt: output times from the protocol's start and the requested histogram
+    (``edges``), correlation (``t_w`` with ``lags``) and trace (``trace`` subsystems)."""
+    requests = {}
+    if edges is not None:
+        requests["histogram"] = HistogramOptions(edges=tuple(float(e) for e in edges))
+    if t_w is not None:
+        requests["correlation"] = CorrelationOptions(t_w=tuple(float(t) for t in t_w),
+                                                     lags=tuple(float(v) for v in lags))
+    if trace is not None:
+        requests["trace"] = TraceOptions(trace)
+    return SaveAt.of(times, **requests)
+
+
+def run(family, steps, save, *, seed=2024, initial_drive=None, subsystems=200,
         replicas=2, **kw):
+    """simulate() of ``steps``; ``save`` a SaveAt or output times (means only)."""
     root = grng.root_sequence(seed)
-    return kernel.simulate(family, protocol.compile(steps), np.asarray(times, float),
+    return kernel.simulate(family, protocol.compile(steps), save,
                            subsystems=subsystems, replicas=replicas,
                            rng_for_replica=lambda i: grng.child_generator(root, i),
                            initial_drive=initial_drive, **kw)
@@ -68,54 +85,68 @@ GLASS = trap.Glass(Tg=1.0)
 GRANULAR = trap.Granular()
 
 TWIN_CASES = {
-    # name: (family, steps, times, simulate keywords)
+    # name: (family, steps, SaveAt, simulate keywords); 200 subsystems a replica, of which
+    # a few, all, none, or all (a count beyond the subsystems) are traced
     "glass-hold": (
-        GLASS, [Hold(2.0, duration=20.0)], np.linspace(0.0, 20.0, 11),
-        dict(initial_drive=2.0, hist_edges=np.linspace(0.0, 12.0, 13),
-             corr_tw=[0.0, 2.0, 5.0, 20.0], corr_lags=[0.5, 1.0, 3.0, 10.0, 15.0])),
+        GLASS, [Hold(2.0, duration=20.0)],
+        save_at(np.linspace(0.0, 20.0, 11), edges=np.linspace(0.0, 12.0, 13),
+                t_w=[0.0, 2.0, 5.0, 20.0], lags=[0.5, 1.0, 3.0, 10.0, 15.0], trace=5),
+        dict(initial_drive=2.0)),
     "glass-staircase": (
         # outputs on the stair boundaries (4, 8, ...) test "the state in force"
-        GLASS, [Staircase(3.0, 0.5, 5, 4.0)], np.arange(0.0, 21.0, 2.0),
-        dict(hist_edges=np.linspace(0.0, 8.0, 9), corr_tw=[1.0, 4.0, 10.0],
-             corr_lags=[0.25, 2.0, 6.0, 10.0])),
+        GLASS, [Staircase(3.0, 0.5, 5, 4.0)],
+        save_at(np.arange(0.0, 21.0, 2.0), edges=np.linspace(0.0, 8.0, 9),
+                t_w=[1.0, 4.0, 10.0], lags=[0.25, 2.0, 6.0, 10.0], trace=200),
+        dict()),
     "glass-trigger-then-hold": (
         # rising towards <E>_eq(1.5) = 3 from the T = 2 equilibrium (<E> = 2)
         GLASS, [Hold(1.5, until=Trigger("energy", 2.5)), Hold(2.0, duration=5.0)],
-        np.linspace(0.0, 40.0, 21),
-        dict(initial_drive=2.0, hist_edges=np.linspace(0.0, 10.0, 11),
-             corr_tw=[0.0, 1.0, 3.0], corr_lags=[0.5, 1.0, 2.0, 4.0])),
+        save_at(np.linspace(0.0, 40.0, 21), edges=np.linspace(0.0, 10.0, 11),
+                t_w=[0.0, 1.0, 3.0], lags=[0.5, 1.0, 2.0, 4.0], trace=3),
+        dict(initial_drive=2.0)),
     "granular-hold": (
-        GRANULAR, [Hold(1.0, duration=1.0e4)], np.geomspace(1.0, 1.0e4, 9),
-        dict(hist_edges=np.linspace(0.0, 1.0, 11), corr_tw=[10.0, 100.0],
-             corr_lags=[10.0, 100.0, 1000.0])),
+        GRANULAR, [Hold(1.0, duration=1.0e4)],
+        save_at(np.geomspace(1.0, 1.0e4, 9), edges=np.linspace(0.0, 1.0, 11),
+                t_w=[10.0, 100.0], lags=[10.0, 100.0, 1000.0], trace=10**4),
+        dict()),
     "granular-staircase": (
-        GRANULAR, [Staircase(0.5, 2.0, 4, 100.0)], np.arange(0.0, 401.0, 50.0),
-        dict(hist_edges=np.linspace(0.0, 1.0, 6), corr_tw=[50.0, 100.0],
-             corr_lags=[1.0, 100.0, 300.0])),
+        GRANULAR, [Staircase(0.5, 2.0, 4, 100.0)],
+        save_at(np.arange(0.0, 401.0, 50.0), edges=np.linspace(0.0, 1.0, 6),
+                t_w=[50.0, 100.0], lags=[1.0, 100.0, 300.0]),
+        dict()),
     "granular-hold-then-trigger-last": (
         # the protocol ends on a trigger: the final zero-length block records and censors
         GRANULAR, [Hold(1.0, duration=10.0),
                    Hold(1.0, until=Trigger("density", 0.33))],
-        np.concatenate([np.linspace(0.0, 10.0, 3), np.geomspace(20.0, 1.0e4, 8)]),
-        dict(hist_edges=np.linspace(0.0, 1.0, 6), corr_tw=[0.0, 5.0, 20.0],
-             corr_lags=[5.0, 20.0, 1.0e3])),
+        save_at(np.concatenate([np.linspace(0.0, 10.0, 3), np.geomspace(20.0, 1.0e4, 8)]),
+                edges=np.linspace(0.0, 1.0, 6), t_w=[0.0, 5.0, 20.0],
+                lags=[5.0, 20.0, 1.0e3], trace=7),
+        dict()),
 }
 
 
 @pytest.mark.parametrize("batch", [7, 1000])
 @pytest.mark.parametrize("case", sorted(TWIN_CASES))
 def test_kernel_equals_twin(case, batch, monkeypatch):
-    family, steps, times, kw = TWIN_CASES[case]
+    family, steps, save, kw = TWIN_CASES[case]
     kw = dict(kw, batch=batch)
-    fast = run(family, steps, times, **kw)
+    fast = run(family, steps, save, **kw)
     monkeypatch.setattr(kernel, "advance", twin.advance)
-    slow = run(family, steps, times, **kw)
+    slow = run(family, steps, save, **kw)
     assert_solutions_equal(fast, slow)
     # the comparison is not vacuous: hops happened, outputs and correlations were recorded
     assert np.nanmax(fast.hops) > 0.5
     assert np.isfinite(fast.mean_state).any() and np.isfinite(fast.correlation).any()
     if any(s.until is not None for s in steps if isinstance(s, Hold)):
         assert np.isfinite(fast.switch_bracket).any()
+    if "trace" in save:
+        # traces of min(count, 200) subsystems, recorded, and changing between outputs
+        traced = min(save.options("trace").count, 200)
+        assert fast.trace.shape == (2, traced, len(save.times))
+        assert np.isfinite(fast.trace).any()
+        assert np.any(np.diff(fast.trace, axis=-1) != 0.0)
+    else:
+        assert fast.trace is None
 
 
 # ----------------------------------------------------------------------------------------
@@ -131,19 +162,21 @@ def test_kernel_equals_twin(case, batch, monkeypatch):
 # tested by calling the kernel directly.
 
 
-def _fresh_block_state(n, n_out, nb, W, L, x0, b0, R0):
+def _fresh_block_state(n, n_out, nb, W, L, x0, b0, R0, T):
     return dict(x=x0.copy(), b=b0.copy(), R=R0.copy(), hops=np.zeros(n, np.int64),
                 tw_ptr=np.zeros(n if W else 0, np.int64), pos=np.zeros(1, np.int64),
                 cursor=np.array([-1, 0, 0], np.int64), cursor_t=np.zeros(1),
                 acc_x=np.zeros(n_out), acc_hops=np.zeros(n_out, np.int64),
-                hist=np.zeros((n_out, nb), np.int64), corr=np.zeros((W, L + 1), np.int64))
+                hist=np.zeros((n_out, nb), np.int64), corr=np.zeros((W, L + 1), np.int64),
+                trace=np.full((T, n_out), np.nan))
 
 
 def _run_block_in_chunks(adv, blocks, out_t, edges, tw, lags, x0, b0, R0,
-                         expo, prior_x, prior_b, chunk):
-    """Run consecutive blocks, feeding the fixed draw stream in pieces of ``chunk``."""
+                         expo, prior_x, prior_b, chunk, traced=0):
+    """Run consecutive blocks, feeding the fixed draw stream in pieces of ``chunk``;
+    the first ``traced`` subsystems are traced."""
     s = _fresh_block_state(x0.size, out_t.size, max(edges.size - 1, 0), tw.size,
-                           lags.size, x0, b0, R0)
+                           lags.size, x0, b0, R0, traced)
     start = 0
 
     def next_piece():
@@ -163,7 +196,7 @@ def _run_block_in_chunks(adv, blocks, out_t, edges, tw, lags, x0, b0, R0,
                          s["hops"], s["tw_ptr"], expo[piece].copy(),
                          prior_x[piece].copy(), prior_b[piece].copy(), s["pos"],
                          s["cursor"], s["cursor_t"], s["acc_x"], s["acc_hops"], edges,
-                         s["hist"], tw, lags, s["corr"])
+                         s["hist"], tw, lags, s["corr"], s["trace"])
             if reason == kernel.ExitReason.DONE:
                 # carry the unused part of the piece over to the next block
                 piece = slice(piece.start + int(s["pos"][0]), piece.stop)
@@ -175,7 +208,8 @@ def _run_block_in_chunks(adv, blocks, out_t, edges, tw, lags, x0, b0, R0,
 
 @pytest.mark.parametrize("adv", [kernel.advance, twin.advance], ids=["kernel", "twin"])
 def test_fixed_stream_is_chunk_invariant(adv):
-    """Same draws, cut into batches of 7, 64 or one batch: identical results."""
+    """Same draws, cut into batches of 7, 64 or one batch: identical results (traces
+    of the first 20 subsystems included)."""
     rng = np.random.default_rng(11)
     fam = GLASS
     n = 300
@@ -195,12 +229,14 @@ def test_fixed_stream_is_chunk_invariant(adv):
     tw = np.array([0.0, 3.0, 9.0])
     lags = np.array([0.5, 2.0, 6.0])
     ref = _run_block_in_chunks(adv, blocks, out_t, edges, tw, lags, x0, b0, R0,
-                               expo, prior_x, prior_b, chunk=M)
+                               expo, prior_x, prior_b, chunk=M, traced=20)
     assert ref["hops"].sum() > 5 * n
+    assert np.all(np.isfinite(ref["trace"])) and np.any(np.diff(ref["trace"]) != 0.0)
     for chunk in (7, 64):
         got = _run_block_in_chunks(adv, blocks, out_t, edges, tw, lags, x0, b0, R0,
-                                   expo, prior_x, prior_b, chunk=chunk)
-        for key in ("x", "b", "R", "hops", "tw_ptr", "acc_x", "acc_hops", "hist", "corr"):
+                                   expo, prior_x, prior_b, chunk=chunk, traced=20)
+        for key in ("x", "b", "R", "hops", "tw_ptr", "acc_x", "acc_hops", "hist", "corr",
+                    "trace"):
             np.testing.assert_array_equal(got[key], ref[key], err_msg=f"{key}, chunk {chunk}")
 
 
@@ -227,18 +263,19 @@ def test_resume_when_hop_time_rounds_onto_segment_end():
         for chunk in (2, 1):
             s = _run_block_in_chunks(adv, [(seg_t, lr0, beta, True)], out_t, edges, tw,
                                      lags, x0, b0, R0, expo, prior_x, prior_x.copy(),
-                                     chunk=chunk)
-            results.append((s["acc_x"][0], int(s["hops"][0]), s["corr"].tolist()))
-        assert results[0] == (7.0, 2, [[0, 0]]), adv
+                                     chunk=chunk, traced=1)
+            results.append((s["acc_x"][0], int(s["hops"][0]), s["corr"].tolist(),
+                            s["trace"].tolist()))
+        assert results[0] == (7.0, 2, [[0, 0]], [[7.0]]), adv
         assert results[1] == results[0], f"{adv}: chunked {results[1]} != {results[0]}"
 
 
 def test_same_batch_same_result():
     steps = [Hold(1.5, until=Trigger("energy", 2.5)), Hold(2.0, duration=5.0)]
-    kw = dict(initial_drive=2.0, subsystems=2000, replicas=2, batch=7,
-              hist_edges=np.linspace(0, 10, 11), corr_tw=[0.0, 1.0], corr_lags=[0.5, 2.0])
-    times = np.linspace(0.0, 30.0, 16)
-    assert_solutions_equal(run(GLASS, steps, times, **kw), run(GLASS, steps, times, **kw))
+    kw = dict(initial_drive=2.0, subsystems=2000, replicas=2, batch=7)
+    save = save_at(np.linspace(0.0, 30.0, 16), edges=np.linspace(0, 10, 11),
+                   t_w=[0.0, 1.0], lags=[0.5, 2.0], trace=50)
+    assert_solutions_equal(run(GLASS, steps, save, **kw), run(GLASS, steps, save, **kw))
 
 
 def test_batch_sizes_agree_statistically():
@@ -277,13 +314,13 @@ def test_batch_sizes_agree_statistically():
 def test_split_hold_is_bit_identical(batch):
     D = 8.0
     times = np.linspace(0.0, 2 * D, 9)       # includes the cut at D
-    kw = dict(initial_drive=2.0, subsystems=3000, replicas=2, batch=batch,
-              hist_edges=np.linspace(0.0, 12.0, 13), corr_tw=[0.0, 4.0, D],
-              corr_lags=[0.5, 2.0, 8.0])
-    one = run(GLASS, [Hold(1.5, duration=2 * D)], times, **kw)
-    two = run(GLASS, [Hold(1.5, duration=D), Hold(1.5, duration=D)], times, **kw)
-    four = run(GLASS, [Staircase(1.5, 1.5, 4, D / 2)], times, **kw)
-    same = ("mean_state", "hops", "histogram", "correlation", "end_time", "drive")
+    save = save_at(times, edges=np.linspace(0.0, 12.0, 13), t_w=[0.0, 4.0, D],
+                   lags=[0.5, 2.0, 8.0], trace=20)
+    kw = dict(initial_drive=2.0, subsystems=3000, replicas=2, batch=batch)
+    one = run(GLASS, [Hold(1.5, duration=2 * D)], save, **kw)
+    two = run(GLASS, [Hold(1.5, duration=D), Hold(1.5, duration=D)], save, **kw)
+    four = run(GLASS, [Staircase(1.5, 1.5, 4, D / 2)], save, **kw)
+    same = ("mean_state", "hops", "histogram", "correlation", "trace", "end_time", "drive")
     assert_solutions_equal(one, two, same)
     assert_solutions_equal(one, four, same)
     assert np.all(one.hops[:, -1] > 3.0)
@@ -312,9 +349,10 @@ def pi_equilibrium(lag):
 @pytest.fixture(scope="module")
 def glass_equilibrium():
     times = np.linspace(0.0, 100.0, 11)
-    sol = run(GLASS, [Hold(T_EQ, duration=100.0)], times, seed=77, initial_drive=T_EQ,
-              subsystems=20000, replicas=16, hist_edges=np.arange(0.0, 17.0, 1.0),
-              corr_tw=[0.0, 10.0, 50.0], corr_lags=[0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0])
+    save = save_at(times, edges=np.arange(0.0, 17.0, 1.0), t_w=[0.0, 10.0, 50.0],
+                   lags=[0.1, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0])
+    sol = run(GLASS, [Hold(T_EQ, duration=100.0)], save, seed=77, initial_drive=T_EQ,
+              subsystems=20000, replicas=16)
     return times, sol
 
 
@@ -420,8 +458,8 @@ def test_aging_correlation_scales_with_lag_over_tw():
     lags = np.unique(np.concatenate([ratios * t for t in tws]))
     n = 300_000
     end = tws[-1] * (1.0 + ratios[-1])
-    sol = run(trap.Glass(Tg=1.0), [Hold(0.5, duration=end)], [end], seed=31,
-              subsystems=n, replicas=1, corr_tw=tws, corr_lags=lags)
+    sol = run(trap.Glass(Tg=1.0), [Hold(0.5, duration=end)],
+              save_at([end], t_w=tws, lags=lags), seed=31, subsystems=n, replicas=1)
     corr = sol.correlation[0]
     pi = np.array([[corr[w, np.searchsorted(lags, r * t)] for r in ratios]
                    for w, t in enumerate(tws)])         # (3 t_w, 4 ratios)
@@ -527,8 +565,8 @@ def test_granular_huge_barriers_stay_finite():
     fam = trap.Granular(A0=1.0e4, k=-0.99)
     times = np.array([0.0, 50.0, 100.0, 300.0, 500.0])
     sol = run(fam, [Hold(1.0, duration=100.0), Staircase(1.0, 1.0e4, 5, 100.0)],
-              times, subsystems=20000, replicas=2, hist_edges=np.linspace(0, 1, 11),
-              corr_tw=[0.0, 100.0], corr_lags=[50.0, 400.0])
+              save_at(times, edges=np.linspace(0, 1, 11), t_w=[0.0, 100.0],
+                      lags=[50.0, 400.0]), subsystems=20000, replicas=2)
     _assert_all_finite(sol)
     assert np.all(sol.hops[:, :3] == 0.0)             # frozen while A = 1e4
     assert np.all(sol.correlation[:, 0, 0] == 1.0)
@@ -543,8 +581,8 @@ def test_cold_glass_stays_finite():
     steps = [Hold(1.0e-3, duration=1.0e12), Staircase(1.0e-3, 3.0, 4, 10.0),
              Hold(1.0e-3, duration=1.0e6)]
     times = np.array([0.0, 1.0, 1.0e6, 1.0e12, 1.0e12 + 25.0, 1.0e12 + 40.0 + 1.0e6])
-    sol = run(fam, steps, times, subsystems=20000, replicas=2,
-              hist_edges=np.linspace(0, 20, 21), corr_tw=[0.0, 1.0e6], corr_lags=[1e3, 1e9])
+    sol = run(fam, steps, save_at(times, edges=np.linspace(0, 20, 21), t_w=[0.0, 1.0e6],
+                                  lags=[1e3, 1e9]), subsystems=20000, replicas=2)
     _assert_all_finite(sol)
     # only traps with E < T ln(1e12) ~ 0.03 (a few percent) empty during the cold hold
     assert np.all(sol.hops[:, 3] < 1.2) and np.all(sol.hops[:, 3] > 0.0)

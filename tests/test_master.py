@@ -16,10 +16,18 @@ from scipy.optimize import brentq
 
 from glassgrain import protocol as pr
 from glassgrain.dynamics import master, trap
+from glassgrain.models.trap import CorrelationOptions, HistogramOptions
 from glassgrain.protocol import TriggerError
+from glassgrain.saveat import SaveAt
 
 GLASS = trap.Glass(Tg=1.0, tau0=1.0)
 GRANULAR = trap.Granular(k=2, phi_max=1.0, A0=3.0, A_exponent=1.0, tau0=1.0)
+
+
+def with_histogram(times, edges):
+    """A SaveAt: the output times and the histogram on ``edges``."""
+    edges = tuple(float(e) for e in edges)
+    return SaveAt.of(times, histogram=HistogramOptions(edges=edges))
 
 
 def hold(drive, duration=None, **until):
@@ -91,8 +99,8 @@ def test_glass_from_prior_relaxes_to_equilibrium():
 
 def test_glass_equilibrium_histogram_matches_exponential():
     edges = np.linspace(0.0, 10.0, 11)
-    sol = master.solve(GLASS, pr.compile([hold(T_EQ, 100.0)]), [0.0, 100.0],
-                       initial_drive=T_EQ, hist_edges=edges)
+    sol = master.solve(GLASS, pr.compile([hold(T_EQ, 100.0)]),
+                       with_histogram([0.0, 100.0], edges), initial_drive=T_EQ)
     lam = 1.0 / GLASS.Tg - 1.0 / T_EQ
     ref = np.exp(-lam * edges[:-1]) - np.exp(-lam * edges[1:])
     np.testing.assert_allclose(sol.histogram, np.vstack([ref, ref]), atol=1e-8)
@@ -100,8 +108,8 @@ def test_glass_equilibrium_histogram_matches_exponential():
 
 def test_granular_histogram_of_the_prior_with_edges_outside_the_range():
     edges = np.array([-0.5, 0.0, 0.1, 0.25, 0.5, 0.9, 1.0, 1.5])
-    sol = master.solve(GRANULAR, pr.compile([hold(1.0, 10.0)]), [0.0, 10.0],
-                       hist_edges=edges)
+    sol = master.solve(GRANULAR, pr.compile([hold(1.0, 10.0)]),
+                       with_histogram([0.0, 10.0], edges))
     cdf = np.clip(edges / GRANULAR.phi_max, 0.0, 1.0) ** (GRANULAR.k + 1.0)
     np.testing.assert_allclose(sol.histogram[0], np.diff(cdf), rtol=0, atol=1e-12)
     assert sol.histogram[1].sum() == pytest.approx(1.0, abs=1e-6)
@@ -111,8 +119,9 @@ def test_granular_histogram_of_the_prior_with_edges_outside_the_range():
 def test_glass_equilibrium_correlation_matches_quadrature():
     tw = np.array([0.0, 10.0, 1000.0])
     lags = np.array([0.0, 0.5, 3.0, 30.0, 300.0, 5000.0])
-    sol = master.solve(GLASS, pr.compile([hold(T_EQ, 2000.0)]), [2000.0],
-                       initial_drive=T_EQ, corr_tw=tw, corr_lags=lags)
+    save = SaveAt.of([2000.0], correlation=CorrelationOptions(t_w=tuple(tw),
+                                                              lags=tuple(lags)))
+    sol = master.solve(GLASS, pr.compile([hold(T_EQ, 2000.0)]), save, initial_drive=T_EQ)
     lam = 1.0 / GLASS.Tg - 1.0 / T_EQ
 
     def pi(lag):
@@ -263,7 +272,7 @@ def test_no_overflow_granular_large_A():
     segments = [(1e4, 1e4), (1.0, 1e4)]
     sched = pr.compile([hold(d, dur) for d, dur in segments])
     times = np.append(np.logspace(-2, 4.3, 24), 2e4)
-    sol = master.solve(fam, sched, times, hist_edges=np.linspace(0.0, 1.0, 21))
+    sol = master.solve(fam, sched, with_histogram(times, np.linspace(0.0, 1.0, 21)))
     check_outputs(sol, len(times))
     frozen = times > 1e4
     # At A/phi >= 1e4 nothing hops any more: the state is frozen.
@@ -278,7 +287,7 @@ def test_no_overflow_glass_low_temperature():
     segments = [(0.03, 1e6), (1e-3, 1e6)]
     sched = pr.compile([hold(d, dur) for d, dur in segments])
     times = np.append(np.logspace(-3, 6.3, 30), 2e6)
-    sol = master.solve(GLASS, sched, times, hist_edges=np.linspace(0.0, 60.0, 31))
+    sol = master.solve(GLASS, sched, with_histogram(times, np.linspace(0.0, 60.0, 31)))
     assert sol.grid["b_max"] > 1.0
     check_outputs(sol, len(times))
     grid = master._build_grid(GLASS, sched, panel_scale=0.7, tail_eps=1e-9)

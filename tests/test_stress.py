@@ -24,6 +24,8 @@ from glassgrain import protocol as pr
 from glassgrain import rng as rng_mod
 from glassgrain.dynamics import master, trap
 from glassgrain.dynamics.kernel import simulate
+from glassgrain.models.trap import HistogramOptions
+from glassgrain.saveat import SaveAt
 
 P_VALUE = 1e-3
 
@@ -39,6 +41,12 @@ def holds(*segments):
 def gen(seed):
     root = rng_mod.root_sequence(seed)
     return lambda i: rng_mod.child_generator(root, i)
+
+
+def with_histogram(times, edges):
+    """A SaveAt: the output times and the histogram on ``edges``."""
+    edges = tuple(float(e) for e in edges)
+    return SaveAt.of(times, histogram=HistogramOptions(edges=edges))
 
 
 def moments(sol, edges):
@@ -84,7 +92,7 @@ EXTREME = {
 @pytest.mark.parametrize("name", sorted(EXTREME))
 def test_master_finite_normalised_non_negative_at_extreme_rates(name):
     family, sched, init, edges, times = EXTREME[name]
-    sol = master.solve(family, sched, times, initial_drive=init, hist_edges=edges,
+    sol = master.solve(family, sched, with_histogram(times, edges), initial_drive=init,
                        accuracy=1e-6)
     lo, hi = family.state_range()
     assert np.all(np.isfinite(sol.mean_state))
@@ -116,7 +124,7 @@ KERNEL_EXTREME = {
 @pytest.mark.parametrize("name", sorted(KERNEL_EXTREME))
 def test_kernel_agrees_with_master_at_extreme_rates(name):
     family, sched, init, edges, times, n = KERNEL_EXTREME[name]
-    ref = master.solve(family, sched, times, initial_drive=init, hist_edges=edges,
+    ref = master.solve(family, sched, with_histogram(times, edges), initial_drive=init,
                        accuracy=1e-6)
     _, var = moments(ref, edges)
     sol = simulate(family, sched, times, subsystems=n, replicas=1, rng_for_replica=gen(7),
@@ -160,7 +168,7 @@ def test_kernel_through_1e5_stairs_agrees_with_master():
     assert sol.end_time[0] == pytest.approx(1e5, rel=1e-12)
     assert np.all(np.isfinite(sol.mean_state)) and sol.step[0, -1] == 0
     assert sol.drive[0, -1] == 2.0
-    ref = master.solve(FAMILY, ramp(10_000), RAMP_TIMES, hist_edges=RAMP_EDGES,
+    ref = master.solve(FAMILY, ramp(10_000), with_histogram(RAMP_TIMES, RAMP_EDGES),
                        accuracy=1e-4)
     check_against(ref, sol, n)
 
@@ -171,7 +179,7 @@ def test_kernel_and_master_through_the_same_1e5_stairs():
     sched = ramp(100_000)
     sol = simulate(FAMILY, sched, RAMP_TIMES, subsystems=n, replicas=1,
                    rng_for_replica=gen(4))
-    ref = master.solve(FAMILY, sched, RAMP_TIMES, hist_edges=RAMP_EDGES, accuracy=1e-3)
+    ref = master.solve(FAMILY, sched, with_histogram(RAMP_TIMES, RAMP_EDGES), accuracy=1e-3)
     assert ref.grid["steps"] > 100_000
     check_against(ref, sol, n)
 

@@ -19,6 +19,9 @@ as containers and updated in place exactly as the kernel's are):
   final block, a subsystem with no hop since t_w survived every lag <= t_end - t_w
   (censoring). Survivors of lags [0, n) are written as a difference row:
   corr[w, 0] += 1, corr[w, n] -= 1;
+* trace: subsystem i < T (``trace`` has T rows) also writes the state it records at
+  output j into ``trace[i, j]``; the other subsystems, and outputs not reached, leave
+  ``trace`` untouched;
 * when a hop is due but the batch is spent, the state is saved with R = 0, the cursor
   (subsystem, segment, output index; hop time) is set and NEED_RANDOM (1) returned; on
   the next call the due hop is performed at the cursor time before anything else.
@@ -45,13 +48,16 @@ def _bin_of(value, edges):
     return None
 
 
-def _record(j, xi, hi, acc_x, acc_hops, edges, hist):
+def _record(i, j, xi, hi, acc_x, acc_hops, edges, hist, trace):
+    """Subsystem i, in state xi with hi hops so far, at output j."""
     acc_x[j] += xi
     acc_hops[j] += hi
     if len(edges) > 1:
         m = _bin_of(xi, edges)
         if m is not None:
             hist[j, m] += 1
+    if i < len(trace):
+        trace[i, j] = xi
 
 
 def _mark_survivor(w, dt, lags, corr, inclusive):
@@ -67,7 +73,7 @@ def _mark_survivor(w, dt, lags, corr, inclusive):
 def advance(seg_t, seg_lr0, seg_beta, out_t, j_first, final,
             x, b, R, hops, tw_ptr,
             expo, prior_x, prior_b, pos, cursor, cursor_t,
-            acc_x, acc_hops, edges, hist, tw, lags, corr):
+            acc_x, acc_hops, edges, hist, tw, lags, corr, trace):
     """Same signature and semantics as ``kernel.advance`` (see the module docstring)."""
     n_sub = len(x)
     n_seg = len(seg_lr0)
@@ -105,7 +111,7 @@ def advance(seg_t, seg_lr0, seg_beta, out_t, j_first, final,
                 # the hop lies in segment k (min: rounding must not carry it past the end)
                 t_hop = min(t + Ri / rate, float(seg_t[k + 1]))
                 while j < n_out and out_t[j] < t_hop:
-                    _record(j, xi, hi, acc_x, acc_hops, edges, hist)
+                    _record(i, j, xi, hi, acc_x, acc_hops, edges, hist, trace)
                     j += 1
                 if p >= n_draws:
                     x[i], b[i], R[i], hops[i] = xi, bi, 0.0, hi
@@ -126,7 +132,7 @@ def advance(seg_t, seg_lr0, seg_beta, out_t, j_first, final,
             hi += 1
 
         while j < n_out and (out_t[j] < t_end or (final and out_t[j] == t_end)):
-            _record(j, xi, hi, acc_x, acc_hops, edges, hist)
+            _record(i, j, xi, hi, acc_x, acc_hops, edges, hist, trace)
             j += 1
         if final:
             while w < n_tw and tw[w] <= t_end:

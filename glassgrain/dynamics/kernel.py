@@ -315,7 +315,9 @@ def simulate(family, schedule, save, *, subsystems, replicas, rng_for_replica,
     rel_t = np.ascontiguousarray(save.time_array)
     first_seg = int(np.searchsorted(schedule.step, save.from_step))
     hist, corr = save.options("histogram"), save.options("correlation")
-    edges = np.empty(0) if hist is None else np.ascontiguousarray(hist.edges, float)
+    # resolve(): options given as bins (and range) get their edges from the family
+    edges = (np.empty(0) if hist is None
+             else np.ascontiguousarray(hist.resolve(family).edges, float))
     tw = np.empty(0) if corr is None else np.ascontiguousarray(corr.t_w, float)
     lags = np.empty(0) if corr is None else np.ascontiguousarray(corr.lags, float)
     n_trace = save.options("trace").count if "trace" in save else 0

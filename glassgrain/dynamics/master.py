@@ -728,7 +728,8 @@ def solve(family, schedule, save, *, initial_drive=None, accuracy=1e-6, trigger_
         raise ValueError("the master equation has no single trajectories (trace): use "
                          "the stochastic engine")
     hist, corr = save.options("histogram"), save.options("correlation")
-    hist_edges = None if hist is None else hist.edges
+    # resolve(): options given as bins (and range) get their edges from the family
+    hist_edges = None if hist is None else hist.resolve(family).edges
     corr_tw, corr_lags = (None, None) if corr is None else (corr.t_w, corr.lags)
     times = _check_inputs(save.time_array, hist_edges, corr_tw, corr_lags, accuracy,
                           trigger_rtol)

@@ -177,6 +177,7 @@ def _result(scene, sol, stochastic, extra_attrs):
         "family": family.name,
         "drive_name": family.drive,
         "state_name": family.state,
+        "time_name": time_name,
         "protocol_step_kinds": " ".join(s.kind for s in scene.protocol),
         **{f"model_{k}": v for k, v in family.parameters().items()},
         "ramp_treatment": "piecewise-constant drive: ramps are staircases, resolution in "

@@ -37,10 +37,14 @@ Randomness follows SPEC 7 (DESIGN.md): sample s draws all its q's from
 ``glassgrain.rng.child_generator(root, s)``, in row blocks of a size fixed by the lattice
 (never by the number of samples or workers), so any sample can be rebuilt alone.
 
-Implementation: the public :class:`QModel` validates and drives; a private numba kernel
-(:func:`_advance`) propagates weights (and the response to a point overload, with the
-same q's: w is linear in the loads) over a block of rows with O(width) state, and
-accumulates the requested observables. The q's are drawn in NumPy batches per row block
+Implementation: the public :class:`QModel` is a frozen dataclass of the parameters (the
+``[model]`` table of a scene, declared with :func:`glassgrain.schema.param` and checked
+once, on construction); its :meth:`QModel.compute` drives a numba kernel
+(:func:`glassgrain.statics.qmodel_kernel.advance`, imported only when a compute runs) that
+propagates weights (and the response to a point overload, with the same q's: w is linear
+in the loads) over a block of rows with O(width) state, accumulates the requested
+observables, and returns them as a :class:`glassgrain.output.Result`; the model itself
+never changes. The q's are drawn in NumPy batches per row block
 (DESIGN.md: batch the draws): for N = 2 a law hands the kernel only q_- and the kernel
 uses 1 - q_- for the other leg, which halves the memory traffic. A plain NumPy
 row-by-row reference lives in tests/test_qmodel.py.
@@ -52,27 +56,28 @@ import abc
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from .. import rng as rng_mod
+from .. import schema
+from ..errors import FieldError
+from ..output import Result
+from ..schema import param
+from . import requests
+from .requests import RunOptions
 
-__all__ = ["Law", "Flat", "Dirichlet", "Takayasu", "Truncated", "Power", "make_law",
-           "QModel", "OBSERVABLES"]
+__all__ = ["Law", "Flat", "Dirichlet", "Takayasu", "Truncated", "Power", "LAWS",
+           "make_law", "QModel", "OPTIONS"]
 
 
 # -- transmission laws ---------------------------------------------------------------------
 
-def _check_N(N):
-    if not (isinstance(N, (int, np.integer)) and not isinstance(N, bool) and N >= 2):
-        raise ValueError(f"N must be an int >= 2, got {N!r}")
-    return int(N)
-
-
-def _check_n(n):
-    if not (isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 0):
-        raise ValueError(f"n must be a non-negative int, got {n!r}")
-    return int(n)
+def _count(name, v, low):
+    """An int >= low (not a bool), else FieldError naming the argument."""
+    try:
+        return schema.integer(v, low, None)
+    except ValueError as e:
+        raise FieldError(name, str(e)) from None
 
 
 def _complete(free, N):
@@ -119,14 +124,21 @@ def _cap_fraction(M, c):
 class Law(abc.ABC):
     """Base of the transmission laws: the distribution of one grain's N fractions q.
 
-    Subclasses implement ``_draw(rng, n, N)``, returning the q's component-major, as an
-    (N, n) array or, for N = 2, as a (1, n) array of q_1 alone (q_2 = 1 - q_1): that is
-    what the kernel consumes (contiguous per component, which keeps the NumPy draws and
-    their normalisation vectorised). :meth:`sample` returns the full (n, N) array built
-    from the same draws.
+    Subclasses are frozen dataclasses whose fields are the law's parameters, declared
+    with :func:`glassgrain.schema.param` and checked on construction (a bad value raises
+    :class:`~glassgrain.errors.FieldError` naming it); ``TAG`` is the law's name in scene
+    files (``q = { law = "dirichlet", alpha = 0.5 }``). They implement
+    ``_draw(rng, n, N)``, returning the q's component-major, as an (N, n) array or, for
+    N = 2, as a (1, n) array of q_1 alone (q_2 = 1 - q_1): that is what the kernel
+    consumes (contiguous per component, which keeps the NumPy draws and their
+    normalisation vectorised). :meth:`sample` returns the full (n, N) array built from
+    the same draws.
     """
 
-    name = "law"
+    TAG = "law"
+
+    def __post_init__(self):
+        schema.check(self)
 
     def sample(self, rng, n, N):
         """``n`` independent grains' fractions, an (n, N) float64 array, rows summing to 1.
@@ -139,18 +151,19 @@ class Law(abc.ABC):
         N : int
             Number of lower neighbours (fractions per grain), N >= 2.
         """
-        N = _check_N(N)
-        n = _check_n(n)
+        N = _count("N", N, 2)
+        n = _count("n", n, 0)
         self.check_neighbours(N)
         return np.ascontiguousarray(_complete(self._draw(rng, n, N), N).T)
 
     def check_neighbours(self, N):
-        """Raise ValueError if the law cannot be used with N neighbours."""
+        """Raise FieldError (naming the law's parameter) if the law cannot be used with
+        N neighbours."""
 
     def density(self, q, N=2):
         """Density of one component q_1 of the fractions (the marginal law); laws with
         atoms (Takayasu: q is 0 or 1) have none and raise ValueError."""
-        raise ValueError(f"the {self.name} law has no density: its fractions are atoms")
+        raise ValueError(f"the {self.TAG} law has no density: its fractions are atoms")
 
     @abc.abstractmethod
     def _draw(self, rng, n, N):
@@ -158,7 +171,7 @@ class Law(abc.ABC):
 
     def params(self):
         """The law's parameters as a dict (for output attributes)."""
-        return {k: getattr(self, k) for k in getattr(self, "__dataclass_fields__", {})}
+        return {f.name: getattr(self, f.name) for f, _ in schema.params_of(self)}
 
 
 @dataclass(frozen=True)
@@ -169,7 +182,7 @@ class Flat(Law):
     At large depth w / <w> is Gamma(N) distributed (eq. (exptail) for N = 2).
     """
 
-    name = "flat"
+    TAG = "flat"
 
     def _draw(self, rng, n, N):
         if N == 2:
@@ -187,7 +200,7 @@ class Flat(Law):
 
     def density(self, q, N=2):
         q = np.asarray(q, dtype=float)
-        N = _check_N(N)
+        N = _count("N", N, 2)
         return np.where((q >= 0) & (q <= 1), (N - 1) * np.clip(1.0 - q, 0, 1) ** (N - 2),
                         0.0)
 
@@ -232,20 +245,15 @@ class Dirichlet(Law):
         approaches the Takayasu law.
     """
 
-    alpha: float = 1.0
-    name = "dirichlet"
-
-    def __post_init__(self):
-        if not (isinstance(self.alpha, (int, float, np.integer, np.floating))
-                and not isinstance(self.alpha, bool)
-                and math.isfinite(self.alpha) and self.alpha > 0):
-            raise ValueError(f"alpha must be a finite number > 0, got {self.alpha!r}")
+    alpha: float = param(1.0, low=0.0, doc="concentration of the symmetric Dirichlet "
+                                           "law (1: the flat law)")
+    TAG = "dirichlet"
 
     def _draw(self, rng, n, N):
-        return _dirichlet(rng, float(self.alpha), n, N)
+        return _dirichlet(rng, self.alpha, n, N)
 
     def density(self, q, N=2):
-        N = _check_N(N)
+        N = _count("N", N, 2)
         return _beta_pdf(q, self.alpha, (N - 1) * self.alpha)
 
 
@@ -262,20 +270,14 @@ class Power(Law):
         Exponent, > 0.
     """
 
-    gamma: float = 1.0
-    name = "power"
-
-    def __post_init__(self):
-        if not (isinstance(self.gamma, (int, float, np.integer, np.floating))
-                and not isinstance(self.gamma, bool)
-                and math.isfinite(self.gamma) and self.gamma > 0):
-            raise ValueError(f"gamma must be a finite number > 0, got {self.gamma!r}")
+    gamma: float = param(1.0, low=0.0, doc="exponent: rho(q) ∝ q^(gamma - 1) near q = 0")
+    TAG = "power"
 
     def _draw(self, rng, n, N):
-        return _dirichlet(rng, float(self.gamma), n, N)
+        return _dirichlet(rng, self.gamma, n, N)
 
     def density(self, q, N=2):
-        N = _check_N(N)
+        N = _count("N", N, 2)
         return _beta_pdf(q, self.gamma, (N - 1) * self.gamma)
 
 
@@ -287,7 +289,7 @@ class Takayasu(Law):
     one component is 1 with probability 1/N, else 0.
     """
 
-    name = "takayasu"
+    TAG = "takayasu"
 
     def _draw(self, rng, n, N):
         k = rng.integers(0, N, n)
@@ -321,23 +323,18 @@ class Truncated(Law):
         Largest fraction, in (1/N, 1] (N is checked when the law is used).
     """
 
-    q_max: float = 1.0
-    name = "truncated"
-
-    def __post_init__(self):
-        if not (isinstance(self.q_max, (int, float, np.integer, np.floating))
-                and not isinstance(self.q_max, bool)
-                and math.isfinite(self.q_max) and 0 < self.q_max <= 1):
-            raise ValueError(f"q_max must be in (1/N, 1], got {self.q_max!r}")
+    q_max: float = param(1.0, low=0.0, high=1.0,
+                         doc="largest fraction, in (1/N, 1] (1: the flat law)")
+    TAG = "truncated"
 
     def check_neighbours(self, N):
         if not self.q_max > 1.0 / N:
-            raise ValueError(f"q_max must be in (1/N, 1] = (1/{N}, 1] for N = {N} "
-                             f"neighbours, got {self.q_max!r}")
+            raise FieldError("q_max", f"must be in (1/N, 1] = (1/{N}, 1] for N = {N} "
+                                      f"neighbours, got {self.q_max!r}")
 
     def acceptance(self, N):
         """Acceptance rate of the sampler for N neighbours (1 when exact)."""
-        N = _check_N(N)
+        N = _count("N", N, 2)
         self.check_neighbours(N)
         c = float(self.q_max)
         if c >= 1.0 or c <= 1.0 / (N - 1):
@@ -375,7 +372,7 @@ class Truncated(Law):
         """Marginal density of one component: the flat marginal (N-1)(1-q)^(N-2) times
         the chance A_{N-1}(c / (1 - q)) that the other N - 1 (a flat simplex of total
         1 - q) all stay below c, over A_N(c); zero outside [0, c]."""
-        N = _check_N(N)
+        N = _count("N", N, 2)
         self.check_neighbours(N)
         c = float(self.q_max)
         q = np.asarray(q, dtype=float)
@@ -387,22 +384,26 @@ class Truncated(Law):
         return np.where(inside, f, 0.0)
 
 
-_LAWS = {"flat": Flat, "dirichlet": Dirichlet, "takayasu": Takayasu,
-         "truncated": Truncated, "power": Power}
+#: the transmission laws a scene may name (``q = { law = TAG, ... }``)
+LAWS = (Flat, Dirichlet, Takayasu, Truncated, Power)
 
 
 def make_law(name, **params):
-    """A transmission law by name: "flat", "dirichlet" (alpha), "takayasu",
-    "truncated" (q_max) or "power" (gamma)."""
-    if name not in _LAWS:
-        raise ValueError(f"name must be one of {', '.join(map(repr, _LAWS))}, got {name!r}")
-    cls = _LAWS[name]
-    allowed = tuple(cls.__dataclass_fields__)
-    for k in params:
-        if k not in allowed:
-            raise ValueError(f"{k} is not a parameter of the {name} law (allowed: "
-                             f"{', '.join(allowed) or 'none'})")
-    return cls(**params)
+    """A transmission law by its scene name and parameters, read like the scene's
+    ``q = { law = name, ... }``: "flat", "dirichlet" (alpha), "takayasu", "truncated"
+    (q_max) or "power" (gamma).
+
+    Raises
+    ------
+    FieldError
+        Naming ``name`` or the offending parameter.
+    """
+    tags = [cls.TAG for cls in LAWS]
+    try:
+        cls = LAWS[tags.index(schema.choice(name, tags))]
+    except ValueError as e:
+        raise FieldError("name", str(e)) from None
+    return requests.from_dict(cls, params)
 
 
 # -- lattice ---------------------------------------------------------------------------------
@@ -434,206 +435,129 @@ def _displacements(dimension, width, x0):
     return np.stack([dx.ravel(), dy.ravel()], axis=1).astype(float)
 
 
-# -- kernel ----------------------------------------------------------------------------------
-
-@numba.njit(cache=True)
-def _advance(q, r0, tgt, w0, ws, resp_on, depth0, gs, x0site, force,
-             want_mean, mean_acc, orders, mom_acc,
-             hist_slot, hist, hist_lo, hist_inv, hist_log, hist_mask,
-             snap_slot, snaps, field,
-             want_rstat, resp_sum, resp_sq, resp_keep,
-             want_cent, want_y2, disp, cent_acc, y2_acc):
-    """Propagate rows r0 .. r0 + q.shape[0] - 1 to the next row, eq. (liudiscret).
-
-    Row R's grains (fractions q[:, R - r0, :], shape (K, sites)) send their weights
-    ws[R % 2] to row R + 1, which becomes ws[(R + 1) % 2] = w0 + the transmitted
-    weight. With K = N - 1 the last fraction is 1 - the sum of the others. Row 0 is the
-    virtual surface (zero weight). The response gs to a point overload ``force`` at
-    site ``x0site`` of row ``depth0`` is propagated with the same fractions and no
-    source (w is linear in the loads). Then the observables of depth d = R + 1 are
-    accumulated (array index d - 1):
-
-    * mean_acc[d-1] += sum w; mom_acc[d-1, o] += sum w^orders[o];
-    * hist_slot[d-1] >= 0: histogram of u = w / (d w0) over the sites with
-      hist_mask, linear or logarithmic bins from hist_lo with hist_inv bins per unit
-      (of u or log u); column 0 counts u below the range, the last column above;
-    * snap_slot[d-1] >= 0: the row copied to snaps[slot]; field.shape[0] > 0: to field;
-    * response (d >= depth0): its sum and square (want_rstat), a copy (resp_keep), the
-      squared centroid displacement sum_c (sum_s g disp[s, c] / sum g)^2 and the
-      participation ratio sum g^2 / (sum g)^2 of this sample.
-
-    No Python objects; all sizes come from the arrays.
-    """
-    K = q.shape[0]
-    nb = q.shape[1]
-    S = q.shape[2]
-    N = tgt.shape[1]
-    implicit = K < N
-    bins = hist.shape[1] - 2
-    no = orders.shape[0]
-    D = disp.shape[1]
-    for r in range(nb):
-        R = r0 + r
-        d = R + 1
-        a = ws[R % 2]
-        b = ws[(R + 1) % 2]
-        for s in range(S):
-            b[s] = w0
-        if R > 0:
-            if N == 2 and implicit:
-                for s in range(S):
-                    x = q[0, r, s] * a[s]
-                    b[tgt[s, 0]] += x
-                    b[tgt[s, 1]] += a[s] - x
-            else:
-                for s in range(S):
-                    ww = a[s]
-                    acc = 0.0
-                    for k in range(K):
-                        qq = q[k, r, s]
-                        b[tgt[s, k]] += qq * ww
-                        acc += qq
-                    if implicit:
-                        b[tgt[s, N - 1]] += (1.0 - acc) * ww
-        g_live = False
-        if resp_on:
-            ga = gs[R % 2]
-            gb = gs[(R + 1) % 2]
-            if R >= depth0:
-                for s in range(S):
-                    gb[s] = 0.0
-                for s in range(S):
-                    gg = ga[s]
-                    if gg != 0.0:
-                        if implicit:
-                            acc = 0.0
-                            for k in range(K):
-                                qq = q[k, r, s]
-                                gb[tgt[s, k]] += qq * gg
-                                acc += qq
-                            gb[tgt[s, N - 1]] += (1.0 - acc) * gg
-                        else:
-                            for k in range(K):
-                                gb[tgt[s, k]] += q[k, r, s] * gg
-                g_live = True
-            elif d == depth0:
-                for s in range(S):
-                    gb[s] = 0.0
-                gb[x0site] = force
-                g_live = True
-        # observables of depth d
-        if want_mean:
-            tot = 0.0
-            for s in range(S):
-                tot += b[s]
-            mean_acc[d - 1] += tot
-        for o in range(no):
-            p = orders[o]
-            ip = int(p)
-            tot = 0.0
-            if ip == p and 0 <= ip <= 8:
-                for s in range(S):
-                    x = 1.0
-                    for _ in range(ip):
-                        x *= b[s]
-                    tot += x
-            else:
-                for s in range(S):
-                    tot += b[s] ** p
-            mom_acc[d - 1, o] += tot
-        slot = hist_slot[d - 1]
-        if slot >= 0:
-            inv_mean = 1.0 / (d * w0)
-            for s in range(S):
-                if hist_mask[s]:
-                    u = b[s] * inv_mean
-                    if hist_log:
-                        x = (math.log(u) - hist_lo) * hist_inv
-                    else:
-                        x = (u - hist_lo) * hist_inv
-                    if x < 0.0:
-                        hist[slot, 0] += 1
-                    elif x >= bins:
-                        hist[slot, bins + 1] += 1
-                    else:
-                        hist[slot, int(x) + 1] += 1
-        slot = snap_slot[d - 1]
-        if slot >= 0:
-            for s in range(S):
-                snaps[slot, s] = b[s]
-        if field.shape[0] > 0:
-            for s in range(S):
-                field[d - 1, s] = b[s]
-        if g_live:
-            gb = gs[(R + 1) % 2]
-            if want_rstat:
-                for s in range(S):
-                    resp_sum[d - 1, s] += gb[s]
-                    resp_sq[d - 1, s] += gb[s] * gb[s]
-            if resp_keep.shape[0] > 0:
-                for s in range(S):
-                    resp_keep[d - 1, s] = gb[s]
-            if want_cent or want_y2:
-                tot = 0.0
-                sq = 0.0
-                m1 = np.zeros(D)
-                for s in range(S):
-                    gg = gb[s]
-                    if gg != 0.0:
-                        tot += gg
-                        sq += gg * gg
-                        for c in range(D):
-                            m1[c] += gg * disp[s, c]
-                if want_cent:
-                    c2 = 0.0
-                    for c in range(D):
-                        c2 += (m1[c] / tot) ** 2
-                    cent_acc[d - 1] += c2
-                if want_y2:
-                    y2_acc[d - 1] += sq / (tot * tot)
-
-
 # -- observables -----------------------------------------------------------------------------
+#
+# Each observable's options are a frozen dataclass declared with schema.param: the scene
+# layer reads ``{ name = "weight_pdf", depths = [16, 256] }`` into one, and so does
+# QModel.compute from a Python dict (glassgrain.statics.requests); bounds that depend on
+# the lattice (a depth <= depth, x0 < width) are checked by ``resolve(model)``.
 
-#: observable name -> allowed options with their defaults (None: required or computed)
-OBSERVABLES = {
-    "weight_pdf": {"depths": None, "bins": 100, "range": (0.0, 5.0), "spacing": "linear",
-                   "stride": 1},
-    "weight_mean": {},
-    "weight_moment": {"orders": (2.0,)},
-    "response_mean": {"x0": None, "depth0": 0, "force": 1.0},
-    "response_sample": {"count": 1, "x0": None, "depth0": 0, "force": 1.0},
-    "centroid_var": {"x0": None, "depth0": 0, "force": 1.0},
-    "participation": {"x0": None, "depth0": 0, "force": 1.0},
-    "weight_correlation": {"depths": None},
-    "weights": {"count": 1},
+@dataclass(frozen=True)
+class DepthsOptions:
+    """Options of an observable recorded at chosen depths (``weight_correlation``)."""
+
+    depths: tuple = param(type="integers", low=1,
+                          doc="depths to record (rows 1..depth), none twice")
+
+    def __post_init__(self):
+        schema.check(self)
+        if len(set(self.depths)) != len(self.depths):
+            raise FieldError("depths", f"must not repeat a depth, got {list(self.depths)}")
+
+    def resolve(self, model):
+        for i, d in enumerate(self.depths):
+            if d > model.depth:
+                raise FieldError(f"depths[{i}]", f"must be <= depth = {model.depth}, got {d}")
+        return self
+
+
+@dataclass(frozen=True)
+class PdfOptions(DepthsOptions):
+    """Options of ``weight_pdf``: the density of u = w / <w> at ``depths``, in ``bins``
+    over ``range`` (linear or logarithmic ``spacing``), over the sites whose coordinates
+    are multiples of ``stride``."""
+
+    bins: int = param(100, type="integer", low=1, doc="number of bins")
+    range: tuple = param((0.0, 5.0), type="numbers",
+                         doc="[low, high] of u = w / <w> (low > 0 for log spacing)")
+    spacing: str = param("linear", type="choice", choices=("linear", "log"),
+                         doc="bins of equal width in u (linear) or in log u (log)")
+    stride: int = param(1, type="integer", low=1,
+                        doc="keep the sites whose coordinates are multiples of stride "
+                            "(> 1: well-separated, nearly independent sites)")
+
+    def __post_init__(self):
+        super().__post_init__()
+        if len(self.range) != 2:
+            raise FieldError("range", f"must be [low, high], got {list(self.range)}")
+        lo, hi = self.range
+        if not hi > lo:
+            raise FieldError("range[1]", f"must be > {lo:g}, got {hi:g}")
+        if self.spacing == "log" and not lo > 0:
+            raise FieldError("range[0]", f"must be > 0 for log spacing, got {lo:g}")
+
+    def resolve(self, model):
+        if self.stride > model.width:
+            raise FieldError("stride", f"must be <= width = {model.width}, got {self.stride}")
+        return super().resolve(model)
+
+
+@dataclass(frozen=True)
+class MomentOptions:
+    """Options of ``weight_moment``: the orders n of <w^n>."""
+
+    orders: tuple = param((2.0,), type="numbers", doc="moment orders n of <w^n>")
+
+    def __post_init__(self):
+        schema.check(self)
+
+
+@dataclass(frozen=True)
+class OverloadOptions:
+    """The point overload of the response observables (one per compute, so they share
+    these options: one left out takes the value another gives, else its default):
+    ``force`` on the grain at column ``x0`` (x0, x0 in 2+1) of row ``depth0``."""
+
+    x0: int | None = param(None, type="integer", low=0,
+                           doc="column of the overloaded grain, < width (default width // 2)")
+    depth0: int | None = param(None, type="integer", low=0,
+                               doc="row of the overloaded grain, < depth (default 0: the "
+                                   "surface, spread by one random step before row 1)")
+    force: float | None = param(None, doc="the overload, in units of w0 (default 1)")
+
+    def __post_init__(self):
+        schema.check(self)
+
+    def resolve(self, model):
+        if self.x0 is not None and self.x0 >= model.width:
+            raise FieldError("x0", f"must be < width = {model.width}, got {self.x0}")
+        if self.depth0 is not None and self.depth0 >= model.depth:
+            raise FieldError("depth0", f"must be < depth = {model.depth}, got {self.depth0}")
+        return self
+
+
+@dataclass(frozen=True)
+class CountOptions:
+    """Options of an observable kept for the first ``count`` samples (``weights``); the
+    kept samples share one ``sample`` dimension, so every such observable keeps the same
+    count (one left out takes the count another gives, else 1)."""
+
+    count: int | None = param(None, type="integer", low=1,
+                              doc="samples kept, the first ones (default 1)")
+
+    def __post_init__(self):
+        schema.check(self)
+
+
+@dataclass(frozen=True)
+class ResponseSampleOptions(OverloadOptions, CountOptions):
+    """Options of ``response_sample``: the overload and the samples kept."""
+
+
+#: observable -> its options dataclass (None: it takes none); see QModel.compute
+OPTIONS = {
+    "weight_pdf": PdfOptions,
+    "weight_mean": None,
+    "weight_moment": MomentOptions,
+    "response_mean": OverloadOptions,
+    "response_sample": ResponseSampleOptions,
+    "centroid_var": OverloadOptions,
+    "participation": OverloadOptions,
+    "weight_correlation": DepthsOptions,
+    "weights": CountOptions,
 }
-_RESPONSE = ("response_mean", "response_sample", "centroid_var", "participation")
-_OVERLOAD = ("x0", "depth0", "force")
-
-
-def _is_int(v):
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
-
-
-def _is_num(v):
-    return (isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
-            and math.isfinite(v))
-
-
-def _depth_list(opt, obs, v, H):
-    if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
-        v = [v]
-    try:
-        vals = list(v)
-    except TypeError:
-        raise ValueError(f"{opt} ({obs}) must be a list of depths in 1..{H}, got {v!r}")
-    if not vals or not all(_is_int(x) and 1 <= x <= H for x in vals):
-        raise ValueError(f"{opt} ({obs}) must be a non-empty list of depths in 1..{H}, "
-                         f"got {v!r}")
-    if len(set(int(x) for x in vals)) != len(vals):
-        raise ValueError(f"{opt} ({obs}) must not repeat a depth, got {v!r}")
-    return [int(x) for x in vals]
+#: the observables of the response to the point overload
+RESPONSE = ("response_mean", "response_sample", "centroid_var", "participation")
 
 
 def _attrs(long_name, **extra):
@@ -642,9 +566,14 @@ def _attrs(long_name, **extra):
     return a
 
 
+# -- the model -------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
 class QModel:
-    """The scalar q-model, compute-object style (configure, :meth:`compute`, read
-    :attr:`variables` / :attr:`coords`).
+    """The scalar q-model: its parameters, and :meth:`compute`, which returns the
+    observables of a run as a :class:`~glassgrain.output.Result` (the model is frozen:
+    nothing is stored on it). The fields are the ``[model]`` keys of a scene, the law
+    being ``q = { law = "flat" }``.
 
     Parameters
     ----------
@@ -662,46 +591,46 @@ class QModel:
     depth : int
         Rows H; depths run 1..H.
 
+    Raises
+    ------
+    FieldError
+        Naming the parameter (``law.q_max`` for a law parameter that does not suit N).
+
     Examples
     --------
-    >>> m = QModel(width=64, depth=64).compute(10, rng=1, observables={"weight_mean": {}})
-    >>> float(m.variables["weight_mean"][1][-1])   # = depth * w0
+    >>> r = QModel(width=64, depth=64).compute(10, rng=1, observables={"weight_mean": {}})
+    >>> float(r.variables["weight_mean"][1][-1])   # = depth * w0
     64.0
     """
 
-    def __init__(self, dimension=1, neighbours=2, law=None, w0=1.0, width=256, depth=256):
-        if not (_is_int(dimension) and dimension in (1, 2)):
-            raise ValueError(f"dimension must be 1 or 2, got {dimension!r}")
-        allowed = (2, 3) if dimension == 1 else (4,)
-        if not (_is_int(neighbours) and neighbours in allowed):
-            raise ValueError(f"neighbours must be one of {allowed} for dimension "
-                             f"{dimension}, got {neighbours!r}")
-        law = Flat() if law is None else law
-        if not isinstance(law, Law):
-            raise ValueError(f"law must be a Law (Flat(), Dirichlet(alpha), ... or "
-                             f"make_law(name, ...)), got {law!r}")
-        law.check_neighbours(int(neighbours))
-        if not (_is_num(w0) and w0 > 0):
-            raise ValueError(f"w0 must be a finite number > 0, got {w0!r}")
-        if not (_is_int(width) and width > 0):
-            raise ValueError(f"width must be a positive int, got {width!r}")
-        if not (_is_int(depth) and depth > 0):
-            raise ValueError(f"depth must be a positive int, got {depth!r}")
-        self.dimension = int(dimension)
-        self.neighbours = int(neighbours)
-        self.law = law
-        self.w0 = float(w0)
-        self.width = int(width)
-        self.depth = int(depth)
-        self.sites = self.width ** self.dimension
-        self.variables = {}
-        self.coords = {}
-        self.attrs = {}
+    dimension: int = param(1, type="integer", low=1, high=2,
+                           doc="spatial dimensions below the vertical: 1 (1+1) or 2 (2+1)")
+    neighbours: int = param(2, type="integer", low=2, high=4,
+                            doc="lower neighbours N per grain: 2 or 3 in 1+1, 4 in 2+1")
+    law: Law = param(Flat(), type="union", union=LAWS, tag="law", key="q",
+                     doc="transmission law of each grain's N fractions, "
+                         "q = { law = \"flat\" | \"dirichlet\" | ... }")
+    w0: float = param(1.0, low=0.0, doc="weight of one grain")
+    # rows of 2^24 sites keep the O(width) state of a compute below a gigabyte
+    width: int = param(256, type="integer", low=1, high=1 << 24,
+                       doc="columns (periodic); in 2+1 each row is width x width")
+    depth: int = param(256, type="integer", low=1, doc="rows H; depths run 1..H")
 
-    def __repr__(self):
-        return (f"QModel(dimension={self.dimension}, neighbours={self.neighbours}, "
-                f"law={self.law!r}, w0={self.w0!r}, width={self.width}, "
-                f"depth={self.depth})")
+    def __post_init__(self):
+        schema.check(self)
+        allowed = (2, 3) if self.dimension == 1 else (4,)
+        if self.neighbours not in allowed:
+            raise FieldError("neighbours", f"must be one of {allowed} for dimension "
+                                           f"{self.dimension}, got {self.neighbours}")
+        try:
+            self.law.check_neighbours(self.neighbours)
+        except FieldError as e:
+            raise FieldError(f"law.{e.field}", e.message) from None
+
+    @property
+    def sites(self):
+        """Grains per row: width ** dimension."""
+        return self.width ** self.dimension
 
     # rows of q's drawn per NumPy batch: a function of the lattice only (SPEC 7: the
     # stream of a sample must not depend on anything else), about 2 MB of q's.
@@ -709,103 +638,30 @@ class QModel:
     def block_rows(self):
         return max(1, min(self.depth, (1 << 18) // (self.sites * self.neighbours)))
 
-    # -- options ---------------------------------------------------------------------------
+    def reference_law(self):
+        """The law of u = w / <w> deep in the pile, where the notes give it, as output
+        attributes (what a figure draws beside ``weight_pdf``): ``reference_law =
+        "gamma"`` with ``reference_law_shape`` N and ``reference_law_scale`` 1/N for the
+        flat law in 1+1 (eq. (exptail) for N = 2); {} otherwise."""
+        if not (isinstance(self.law, Flat) and self.dimension == 1):
+            return {}
+        N = self.neighbours
+        return {"reference_law": "gamma", "reference_law_shape": N,
+                "reference_law_scale": 1.0 / N}
 
-    def parse_observables(self, observables):
-        """Check an observables request (name -> options dict) and return it normalised;
-        ValueError messages start with the option's name."""
-        if not isinstance(observables, dict) or not observables:
-            raise ValueError(f"observables must be a non-empty dict name -> options, got "
-                             f"{observables!r}")
-        H, W = self.depth, self.width
-        out = {}
-        overload = {}
-        for name, opts in observables.items():
-            if name not in OBSERVABLES:
-                raise ValueError(f"{name} is not an observable (allowed: "
-                                 f"{', '.join(OBSERVABLES)})")
-            opts = {} if opts is None else opts
-            if not isinstance(opts, dict):
-                raise ValueError(f"{name} options must be a dict, got {opts!r}")
-            spec = OBSERVABLES[name]
-            for k in opts:
-                if k not in spec:
-                    raise ValueError(f"{k} is not an option of {name} (allowed: "
-                                     f"{', '.join(spec) or 'none'})")
-            o = dict(spec)
-            o.update(opts)
-            if name == "weight_pdf":
-                if "depths" not in opts:
-                    raise ValueError("depths (weight_pdf) is required: a list of depths "
-                                     f"in 1..{H}")
-                o["depths"] = _depth_list("depths", name, o["depths"], H)
-                if not (_is_int(o["bins"]) and o["bins"] > 0):
-                    raise ValueError(f"bins (weight_pdf) must be a positive int, got "
-                                     f"{o['bins']!r}")
-                if o["spacing"] not in ("linear", "log"):
-                    raise ValueError(f"spacing (weight_pdf) must be 'linear' or 'log', got "
-                                     f"{o['spacing']!r}")
-                rg = o["range"]
-                try:
-                    lo, hi = (float(x) for x in rg)
-                except (TypeError, ValueError):
-                    raise ValueError(f"range (weight_pdf) must be [lo, hi], got {rg!r}")
-                if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo
-                        and (o["spacing"] == "linear" or lo > 0)):
-                    raise ValueError(f"range (weight_pdf) must be finite with lo < hi "
-                                     f"(lo > 0 for log spacing), got {rg!r}")
-                o["range"] = (lo, hi)
-                if not (_is_int(o["stride"]) and 1 <= o["stride"] <= W):
-                    raise ValueError(f"stride (weight_pdf) must be an int in 1..{W}, got "
-                                     f"{o['stride']!r}")
-            elif name == "weight_moment":
-                ords = o["orders"]
-                ords = [ords] if _is_num(ords) else ords
-                try:
-                    ords = list(ords)
-                except TypeError:
-                    raise ValueError(f"orders (weight_moment) must be a list of numbers, "
-                                     f"got {o['orders']!r}")
-                if not ords or not all(_is_num(x) for x in ords):
-                    raise ValueError(f"orders (weight_moment) must be a non-empty list of "
-                                     f"finite numbers, got {o['orders']!r}")
-                o["orders"] = [float(x) for x in ords]
-            elif name == "weight_correlation":
-                if "depths" not in opts:
-                    raise ValueError("depths (weight_correlation) is required: a list of "
-                                     f"depths in 1..{H}")
-                o["depths"] = _depth_list("depths", name, o["depths"], H)
-            if "count" in spec:
-                if not (_is_int(o["count"]) and o["count"] > 0):
-                    raise ValueError(f"count ({name}) must be a positive int, got "
-                                     f"{o['count']!r}")
-            if name in _RESPONSE:
-                for k in _OVERLOAD:
-                    if k in opts:
-                        if k in overload and overload[k][0] != opts[k]:
-                            raise ValueError(f"{k} ({name}) = {opts[k]!r} differs from "
-                                             f"{k} ({overload[k][1]}) = {overload[k][0]!r}: "
-                                             f"one overload per compute")
-                        overload[k] = (opts[k], name)
-            out[name] = o
-        if "weights" in out and "response_sample" in out \
-                and out["weights"]["count"] != out["response_sample"]["count"]:
-            raise ValueError("count (weights) must equal count (response_sample): they "
-                             "share the sample dimension")
-        if any(n in out for n in _RESPONSE):
-            x0 = overload.get("x0", (W // 2,))[0]
-            depth0 = overload.get("depth0", (0,))[0]
-            force = overload.get("force", (1.0,))[0]
-            if not (_is_int(x0) and 0 <= x0 < W):
-                raise ValueError(f"x0 must be an int in 0..{W - 1}, got {x0!r}")
-            if not (_is_int(depth0) and 0 <= depth0 < H):
-                raise ValueError(f"depth0 must be an int in 0..{H - 1}, got {depth0!r}")
-            if not (_is_num(force)):
-                raise ValueError(f"force must be a finite number, got {force!r}")
-            out["_overload"] = (int(x0), int(depth0), float(force))
-        return out
+    def plan(self, observables):
+        """The observables request checked against this lattice (see :meth:`compute`):
+        a :class:`~glassgrain.statics.requests.Plan` with the shared overload ``x0``,
+        ``depth0``, ``force`` and the ``count`` of kept samples.
 
-    # -- compute ---------------------------------------------------------------------------
+        Raises
+        ------
+        FieldError
+            Naming ``observables.<name>.<option>``.
+        """
+        return requests.plan(observables, OPTIONS, self,
+                             shared={"x0": self.width // 2, "depth0": 0, "force": 1.0,
+                                     "count": 1})
 
     def compute(self, samples, rng=None, observables=None, progress=None):
         """Run ``samples`` independent disorder realisations and accumulate the
@@ -818,8 +674,9 @@ class QModel:
         rng : None, int, SeedSequence or Generator
             Anything :func:`glassgrain.rng.root_sequence` accepts; sample s draws from
             ``child_generator(root, s)``.
-        observables : dict
-            name -> options dict (see :data:`OBSERVABLES`):
+        observables : dict or SaveAt
+            name -> options dict (or None), or a scene's
+            :class:`~glassgrain.saveat.SaveAt`; the options (:data:`OPTIONS`):
 
             * ``weight_pdf`` {depths, bins=100, range=[0, 5], spacing="linear"|"log",
               stride=1}: density of u = w / <w> (<w> = depth w0 exactly) over samples and
@@ -847,20 +704,29 @@ class QModel:
               first ``count`` samples.
 
             The response observables share one overload (x0, depth0, force may be given
-            to any of them; conflicting values are an error).
+            to any of them; conflicting values are an error), and ``weights`` and
+            ``response_sample`` one ``count``.
         progress : callable, optional
             Called as progress(done, samples) after each sample.
 
         Returns
         -------
-        QModel
-            self, with :attr:`variables`, :attr:`coords` (name -> (dims, values, attrs),
-            for :func:`glassgrain.output.make_dataset`) and :attr:`attrs`.
+        Result
+            ``variables``, ``coords`` (name -> (dims, values, attrs), for
+            :func:`glassgrain.output.make_dataset`) and ``attrs`` (the parameters, the
+            reference law of :meth:`reference_law`, the seed).
+
+        Raises
+        ------
+        FieldError
+            Naming ``samples``, ``observables`` or ``observables.<name>.<option>``.
         """
-        if not (_is_int(samples) and samples > 0):
-            raise ValueError(f"samples must be a positive int, got {samples!r}")
-        samples = int(samples)
-        obs = self.parse_observables(observables)
+        # the kernel, and numba with it, loads only when a run needs it
+        from .qmodel_kernel import advance
+
+        samples = RunOptions(samples).samples
+        plan = self.plan(observables)
+        obs = plan.options
         root = rng_mod.root_sequence(rng)
         H, W, S, N, Dm = self.depth, self.width, self.sites, self.neighbours, self.dimension
         spatial = ("x",) if Dm == 1 else ("x", "y")
@@ -870,16 +736,16 @@ class QModel:
 
         want_mean = "weight_mean" in obs
         mean_acc = np.zeros(H if want_mean else 0)
-        orders = np.array(obs["weight_moment"]["orders"] if "weight_moment" in obs else [],
+        orders = np.array(obs["weight_moment"].orders if "weight_moment" in obs else [],
                           dtype=f64)
         mom_acc = np.zeros((H, orders.size))
 
         hist_slot = np.full(H, -1, dtype=i64)
         if "weight_pdf" in obs:
             o = obs["weight_pdf"]
-            bins = o["bins"]
-            lo, hi = o["range"]
-            if o["spacing"] == "log":
+            bins = o.bins
+            lo, hi = o.range
+            if o.spacing == "log":
                 hist_lo, hist_inv, hist_log = math.log(lo), bins / math.log(hi / lo), True
                 edges = np.geomspace(lo, hi, bins + 1)
                 centres = np.sqrt(edges[1:] * edges[:-1])
@@ -887,10 +753,10 @@ class QModel:
                 hist_lo, hist_inv, hist_log = lo, bins / (hi - lo), False
                 edges = np.linspace(lo, hi, bins + 1)
                 centres = 0.5 * (edges[1:] + edges[:-1])
-            for k, dd in enumerate(o["depths"]):
+            for k, dd in enumerate(o.depths):
                 hist_slot[dd - 1] = k
-            hist = np.zeros((len(o["depths"]), bins + 2), dtype=i64)
-            keep = (np.arange(W) % o["stride"] == 0)
+            hist = np.zeros((len(o.depths), bins + 2), dtype=i64)
+            keep = (np.arange(W) % o.stride == 0)
             mask = keep if Dm == 1 else np.outer(keep, keep).ravel()
         else:
             hist = np.zeros((0, 2), dtype=i64)
@@ -900,7 +766,7 @@ class QModel:
         snap_slot = np.full(H, -1, dtype=i64)
         axes = tuple(range(Dm))
         if "weight_correlation" in obs:
-            cdepths = obs["weight_correlation"]["depths"]
+            cdepths = obs["weight_correlation"].depths
             for k, dd in enumerate(cdepths):
                 snap_slot[dd - 1] = k
             snaps = np.zeros((len(cdepths), S))
@@ -908,18 +774,17 @@ class QModel:
         else:
             snaps = np.zeros((0, S))
 
-        n_field = obs["weights"]["count"] if "weights" in obs else 0
-        fields = np.zeros((min(n_field, samples), H, S)) if n_field else None
+        kept = min(plan.shared["count"], samples)
+        fields = np.zeros((kept, H, S)) if "weights" in obs else None
         no_field = np.zeros((0, S))
 
-        resp_on = "_overload" in obs
-        x0, depth0, force = obs.get("_overload", (W // 2, 0, 1.0))
+        resp_on = any(name in obs for name in RESPONSE)
+        x0, depth0, force = (plan.shared[k] for k in ("x0", "depth0", "force"))
         x0site = x0 if Dm == 1 else x0 * W + x0
         want_rstat = "response_mean" in obs
         resp_sum = np.zeros((H, S) if want_rstat else (0, S))
         resp_sq = np.zeros_like(resp_sum)
-        n_rkeep = obs["response_sample"]["count"] if "response_sample" in obs else 0
-        rkeep = np.zeros((min(n_rkeep, samples), H, S)) if n_rkeep else None
+        rkeep = np.zeros((kept, H, S)) if "response_sample" in obs else None
         want_cent = "centroid_var" in obs
         want_y2 = "participation" in obs
         disp = _displacements(Dm, W, x0)
@@ -943,12 +808,12 @@ class QModel:
                 m = min(nb, H - r0)
                 q = self.law._draw(gen, m * S, N)
                 q = q.reshape(q.shape[0], m, S)
-                _advance(q, r0, tgt, self.w0, ws, resp_on, depth0, gs, x0site, force,
-                         want_mean, mean_acc, orders, mom_acc,
-                         hist_slot, hist, hist_lo, hist_inv, hist_log, mask,
-                         snap_slot, snaps, field,
-                         want_rstat, resp_sum, resp_sq, keep_r,
-                         want_cent, want_y2, disp, cent_acc, y2_acc)
+                advance(q, r0, tgt, self.w0, ws, resp_on, depth0, gs, x0site, force,
+                        want_mean, mean_acc, orders, mom_acc,
+                        hist_slot, hist, hist_lo, hist_inv, hist_log, mask,
+                        snap_slot, snaps, field,
+                        want_rstat, resp_sum, resp_sq, keep_r,
+                        want_cent, want_y2, disp, cent_acc, y2_acc)
             if "weight_correlation" in obs:
                 for k in range(snaps.shape[0]):
                     row = snaps[k].reshape(sshape)
@@ -980,7 +845,7 @@ class QModel:
             o = obs["weight_pdf"]
             total = samples * int(mask.sum())
             widths = np.diff(edges)
-            C["pdf_depth"] = (("pdf_depth",), np.array(o["depths"]),
+            C["pdf_depth"] = (("pdf_depth",), np.array(o.depths),
                               _attrs("depth of the weight distribution"))
             C["w_bin"] = (("w_bin",), centres,
                           _attrs("reduced weight u = w / <w> (bin centre)",
@@ -989,14 +854,14 @@ class QModel:
                                  _attrs("reduced weight bin bounds"))
             V["weight_pdf"] = (("pdf_depth", "w_bin"), hist[:, 1:-1] / (total * widths),
                                _attrs("probability density of u = w / <w>",
-                                      count=total, stride=o["stride"],
-                                      spacing=o["spacing"]))
+                                      count=total, stride=o.stride,
+                                      spacing=o.spacing))
             V["weight_pdf_below"] = (("pdf_depth",), hist[:, 0] / total,
                                      _attrs("fraction of u below the histogram range"))
             V["weight_pdf_above"] = (("pdf_depth",), hist[:, -1] / total,
                                      _attrs("fraction of u above the histogram range"))
         if "weight_correlation" in obs:
-            cd = np.array(obs["weight_correlation"]["depths"])
+            cd = np.array(obs["weight_correlation"].depths)
             C["corr_depth"] = (("corr_depth",), cd, _attrs("depth of the correlation"))
             mean2 = (cd * self.w0).reshape((-1,) + (1,) * Dm) ** 2
             V["weight_correlation"] = (("corr_depth",) + spatial,
@@ -1040,11 +905,9 @@ class QModel:
                                   _attrs("mean participation ratio Y2 = sum G^2 / "
                                          "(sum G)^2 of the single-sample response",
                                          **resp_attrs))
-        self.variables, self.coords = V, C
         law_params = " ".join(f"{k}={v!r}" for k, v in self.law.params().items())
-        self.attrs = {"model": "qmodel", "dimension": self.dimension,
-                      "neighbours": self.neighbours, "law": self.law.name,
-                      "law_params": law_params, "w0": self.w0, "width": W, "depth": H,
-                      "samples": samples, "seed_entropy": rng_mod.entropy_string(root),
-                      "block_rows": nb}
-        return self
+        attrs = {"dimension": self.dimension, "neighbours": self.neighbours,
+                 "law": self.law.TAG, "law_params": law_params, "w0": self.w0, "width": W,
+                 "depth": H, "samples": samples, "seed_entropy": rng_mod.entropy_string(root),
+                 "block_rows": nb, **self.reference_law()}
+        return Result(V, C, attrs)
