@@ -14,8 +14,6 @@ glassgrain.dynamics, glassgrain.protocol and glassgrain.saveat).
 
 __version__ = "0.1.0"
 
-from .dynamics.kernel import simulate  # noqa: E402
-from .dynamics.master import solve  # noqa: E402
 from .dynamics.trap import Glass, Granular  # noqa: E402
 from .engine import choose_engine, run  # noqa: E402
 from .ensemble import sweep  # noqa: E402
@@ -32,3 +30,15 @@ __all__ = [
     "load_scene", "loads_scene", "register", "run", "simulate", "solve", "sweep",
     "write_netcdf",
 ]
+
+
+def __getattr__(name):
+    # the engines load numba: imported on first use, so that ``glassgrain check`` and
+    # ``import glassgrain`` stay fast
+    if name == "simulate":
+        from .dynamics.kernel import simulate
+        return simulate
+    if name == "solve":
+        from .dynamics.master import solve
+        return solve
+    raise AttributeError(f"module 'glassgrain' has no attribute {name!r}")

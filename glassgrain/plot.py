@@ -89,7 +89,7 @@ def default_kind(data):
     return _default(_model(items), items)
 
 
-def save(fig, path, dpi=120, overwrite=True):
+def save(fig, path, dpi=120, overwrite=False):
     """Write ``fig`` as a PNG at ``path`` through :func:`glassgrain.output.write_atomic`
     (a reader never sees a half-written image; permissions follow the umask).
 
@@ -99,8 +99,7 @@ def save(fig, path, dpi=120, overwrite=True):
     path : path
     dpi : int
     overwrite : bool
-        Replace an existing file: a figure is redrawn from its data (the CLI refuses an
-        existing output itself unless ``--overwrite`` is given).
+        Replace an existing regular file (else it is refused).
 
     Returns
     -------
@@ -116,11 +115,12 @@ def save(fig, path, dpi=120, overwrite=True):
     return pathlib.Path(written)
 
 
-def main(paths, output=None, kind=None, overwrite=True):
+def main(paths, output=None, kind=None, overwrite=False):
     """``glassgrain plot OUT.nc [more.nc ...] [-o FIG.png] [--kind K]``.
 
     Opens the files, builds :func:`figure` and saves it (:func:`save`) to ``output``,
-    by default the first file with the suffix ``.png``.
+    by default the first file with the suffix ``.png``; an existing output is replaced
+    only with ``overwrite``.
 
     Returns
     -------
@@ -132,6 +132,8 @@ def main(paths, output=None, kind=None, overwrite=True):
     PlotError
         No file, or one that is missing, unreadable or lacks what the figure needs (the
         message names it); nothing is written then.
+    OutputError
+        The output is refused (it exists, or its folder does not) or cannot be written.
     """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
@@ -164,8 +166,9 @@ def generic(items):
     """
     for ds, name in items:
         if "time" not in ds.dims:
+            dims = ", ".join(map(str, ds.dims)) or "none"
             raise PlotError(name, "", f"the generic figure needs a 'time' dimension; the "
-                                      f"Dataset has {', '.join(map(str, ds.dims)) or 'none'}")
+                                      f"Dataset has {dims}")
     ds0, name0 = items[0]
     names = plotkit.series(ds0)
     if not names:

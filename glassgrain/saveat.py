@@ -43,6 +43,9 @@ class SaveAt:
         """A SaveAt from an existing one, or from output times alone plus
         ``name=options`` requests (a convenience for callers of the engines)."""
         if isinstance(save, SaveAt):
+            if observables:
+                raise TypeError("SaveAt.of: give the observables inside the SaveAt, or "
+                                "output times and observables")
             return save
         times = tuple(float(t) for t in np.atleast_1d(np.asarray(save, dtype=float)))
         return cls(times, 0, tuple(Request(k, v) for k, v in observables.items()))
@@ -55,9 +58,18 @@ class SaveAt:
         return name in self.names
 
     def options(self, name):
-        """The options of a requested observable, None when it is not requested."""
+        """The options of a requested observable, None when it is not requested.
+
+        Raises
+        ------
+        ValueError
+            The observable is requested without options (an engine cannot guess them).
+        """
         for r in self.observables:
             if r.name == name:
+                if r.options is None:
+                    raise ValueError(f"the {name} request needs its options (e.g. "
+                                     f"Request({name!r}, <options dataclass>))")
                 return r.options
         return None
 

@@ -258,22 +258,6 @@ def check(obj):
             raise FieldError(f.name, str(e)) from None
 
 
-def describe(cls):
-    """One line per declared parameter: key, type and bounds, default, doc."""
-    lines = []
-    for f, p in params_of(cls):
-        bounds = ""
-        if p.low is not None:
-            bounds += f" {'>' if p.low_open else '>='} {p.low:g}"
-        if p.high is not None:
-            bounds += f" <= {p.high:g}"
-        if p.choices:
-            bounds += f" one of {quoted(p.choices)}"
-        default = "required" if f.default is MISSING else f"default {f.default!r}"
-        lines.append(f"{toml_key(f, p)} ({p.type}{bounds}; {default}): {p.doc}")
-    return lines
-
-
 # -- reading TOML tables ---------------------------------------------------------------
 
 class Fields:
@@ -348,7 +332,8 @@ class Fields:
         if unknown:
             k = unknown[0]
             allowed = sorted(self.used) if allowed is None else list(allowed)
-            self.fail(k, f"unknown key; allowed here: {quoted(allowed)}" + suggest(k, allowed))
+            self.fail(k, f"unknown key; allowed here: {quoted(allowed) or 'none'}"
+                      + suggest(k, allowed))
 
 
 def build(cls, fields, exclude=(), context=None):

@@ -16,15 +16,21 @@ References used:
   |z| < 4 (two-sided p = 6e-5 each; under Bonferroni over the ~10 z-tests here the
   family-wise p stays > 1e-3);
 * the piecewise-linear D0 = 0 pile profile of eq. (eps).
+
+Validation: a bad parameter or option is a FieldError naming its path; the models are
+frozen and compute returns its results without storing them on the model.
 """
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from glassgrain.output import make_dataset
+from glassgrain.errors import FieldError
+from glassgrain.output import Result, make_dataset
 from glassgrain.statics import continuum as C
+from glassgrain.statics import continuum_kernel as CK
 from glassgrain.statics.continuum import ScalarContinuum, ScalarPile, pile_profile_analytic
 
 Z = 4.0
@@ -37,14 +43,14 @@ def one_step_mean(model):
     n, M = model.n_cells, model.n_modes
     K = 2 * M + 1
     zs = np.vstack([np.zeros(K), np.eye(K), -np.eye(K)])
-    noise = C._synth(zs, n, M, model.width) * model.sigma * math.sqrt(model.dt)
+    noise = C._synth(zs, n, M, model.width) * model.sigma * math.sqrt(model.step)
     k1, k2, tmp = np.empty(n), np.empty(n), np.empty(n)
     out = np.empty((len(zs), n))
     for r in range(len(zs)):
         w = np.zeros(n)
         g = np.zeros(n)
         g[n // 2] = 1.0 / model.dx
-        C._advance(w, g, noise[r:r + 1], model.dt, model.dx, model.D0, 0.0,
+        CK.advance(w, g, noise[r:r + 1], model.step, model.dx, model.D0, 0.0,
                    model.reading == "stratonovich", k1, k2, tmp)
         out[r] = g
     f0 = out[0]
@@ -52,37 +58,38 @@ def one_step_mean(model):
     x = (np.arange(n) - n // 2) * model.dx
     mu0, mu1 = mean.sum() * model.dx, (x * mean).sum() * model.dx
     mu2, mu4 = (x ** 2 * mean).sum() * model.dx, (x ** 4 * mean).sum() * model.dx
-    return mean, mu2 / (2 * model.dt), (mu4 - 3 * mu2 ** 2) / model.dt, mu1, mu0
+    return mean, mu2 / (2 * model.step), (mu4 - 3 * mu2 ** 2) / model.step, mu1, mu0
 
 
 @pytest.fixture(scope="module")
 def runs():
-    """Ensembles shared by the statistical tests (about 6 s in all)."""
+    """Ensembles shared by the statistical tests (about 6 s in all): key -> (model,
+    result)."""
     out = {}
     for key, reading, dx, seed in (("strat", "stratonovich", 0.25, 11),
                                    ("strat_coarse", "stratonovich", 0.5, 12),
                                    ("ito", "ito", 0.25, 13)):
         m = ScalarContinuum(reading=reading, dx=dx, **BASE)
-        out[key] = m.compute(200, rng=seed, observables={
+        out[key] = m, m.compute(200, rng=seed, observables={
             "response_mean": {"x0": 0.0, "force": 2.0}, "response_width": {},
             "weight_mean": {}})
     return out
 
 
-def d_r(m):
-    return m.variables["diffusion_renormalised"][1], \
-        m.variables["diffusion_renormalised_stderr"][1]
+def d_r(r):
+    return r.variables["diffusion_renormalised"][1], \
+        r.variables["diffusion_renormalised_stderr"][1]
 
 
 # -- conservation and output shape -----------------------------------------------------------
 def test_weight_conserved_exactly_and_response_normalised(runs):
-    for m in runs.values():
-        t = m.coords["depth"][1]
-        wm = m.variables["weight_mean"][1]
+    for m, r in runs.values():
+        t = r.coords["depth"][1]
+        wm = r.variables["weight_mean"][1]
         np.testing.assert_allclose(wm, m.rho * t, rtol=0, atol=1e-11 * t[-1])
-        resp = m.variables["response_mean"][1]
+        resp = r.variables["response_mean"][1]
         np.testing.assert_allclose(resp.sum(1) * m.dx, 2.0, rtol=1e-12)
-        ds = make_dataset(variables=m.variables, coords=m.coords, attrs=m.attrs)
+        ds = make_dataset(variables=r.variables, coords=r.coords, attrs=r.attrs)
         assert ds["response_mean"].dims == ("depth", "x")
         assert ds["diffusion_renormalised"].dims == ()
         for name in ds.variables:
@@ -94,11 +101,31 @@ def test_same_seed_same_result_and_x0_option():
     a = ScalarContinuum(**kw).compute(3, rng=5, observables={"response_mean": {"x0": 10.2}})
     b = ScalarContinuum(**kw).compute(3, rng=5, observables={"response_mean": {"x0": 10.2}})
     c = ScalarContinuum(**kw).compute(3, rng=6, observables={"response_mean": {"x0": 10.2}})
-    ra, rb, rc = (m.variables["response_mean"][1] for m in (a, b, c))
+    ra, rb, rc = (r.variables["response_mean"][1] for r in (a, b, c))
     assert np.array_equal(ra, rb) and not np.array_equal(ra, rc)
     x = a.coords["x"][1]
     assert a.variables["response_mean"][2]["x0"] == 10.0  # snapped to the cell centre
-    assert abs((x * ra[-1]).sum() * a.dx - 10.0) < 1.0
+    assert abs((x * ra[-1]).sum() * kw["dx"] - 10.0) < 1.0
+
+
+def test_models_are_frozen_and_compute_returns_its_results():
+    """compute stores nothing on the model and returns a Result; dt is the step asked
+    for (None: a quarter of the stability bound), step the one used."""
+    m = ScalarContinuum(**dict(BASE, depth=2.0, n_depths=2, dx=0.5))
+    before = dataclasses.asdict(m)
+    r = m.compute(2, rng=1, observables=["weight_mean"])
+    assert isinstance(r, Result) and dataclasses.asdict(m) == before
+    assert m.dt is None and r.attrs["dt"] == m.step
+    assert m.step <= 0.25 * m.stability_bound and m.step * m.steps_per_depth == 1.0
+    p = ScalarPile(V0=1.0, c=2.0, height=2.0, dx=0.5)
+    before = dataclasses.asdict(p)
+    r = p.compute()
+    assert isinstance(r, Result) and dataclasses.asdict(p) == before
+    assert not hasattr(p, "variables") and not hasattr(p, "profile")
+    assert p.half_width is None and r.attrs["half_width"] == p.grid_half_width
+    for obj, name in ((m, "sigma"), (p, "V0")):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(obj, name, 0.1)
 
 
 # -- exact mean of the schemes (cubature) --------------------------------------------------------
@@ -142,7 +169,7 @@ def test_stratonovich_dt_exact_for_D_and_first_order_in_fourth_cumulant():
         _, D, k4, _, _ = one_step_mean(m)
         s = m.sigma ** 2 * m.g_dx
         limit = 2 * m.D0 * dx ** 2 + 4 * s * dx ** 2
-        assert abs(k4 - limit + 24 * m.dt * (m.D0 * s / 2 + s * s / 8)) < 1e-10
+        assert abs(k4 - limit + 24 * m.step * (m.D0 * s / 2 + s * s / 8)) < 1e-10
         Ds.append(D)
         errs.append(abs(k4 - limit))
     assert np.ptp(Ds) < 1e-12
@@ -152,8 +179,8 @@ def test_stratonovich_dt_exact_for_D_and_first_order_in_fourth_cumulant():
 
 # -- Monte Carlo: the full stochastic pipeline -----------------------------------------------------
 def test_stratonovich_gives_renormalised_diffusion(runs):
-    m = runs["strat"]
-    D, se = d_r(m)
+    m, r = runs["strat"]
+    D, se = d_r(r)
     assert se > 0 and se < 0.03
     assert abs(D - m.predicted_diffusion("scheme")) < Z * se
     bias = m.predicted_diffusion("continuum") - m.predicted_diffusion("scheme")
@@ -166,9 +193,9 @@ def test_monte_carlo_sees_the_dx_error(runs):
     """At dx = l_x/2 the scheme's D_R is 0.11 below the continuum value: the ensemble
     agrees with the scheme, rejects the continuum value, and the change from dx = 0.5 to
     0.25 matches the predicted one."""
-    fine, coarse = runs["strat"], runs["strat_coarse"]
-    Dc, sec = d_r(coarse)
-    Df, sef = d_r(fine)
+    (fine, rf), (coarse, rc) = runs["strat"], runs["strat_coarse"]
+    Dc, sec = d_r(rc)
+    Df, sef = d_r(rf)
     assert abs(Dc - coarse.predicted_diffusion("scheme")) < Z * sec
     assert coarse.predicted_diffusion("continuum") - Dc > Z * sec
     pred = fine.predicted_diffusion("scheme") - coarse.predicted_diffusion("scheme")
@@ -176,16 +203,16 @@ def test_monte_carlo_sees_the_dx_error(runs):
 
 
 def test_ito_keeps_bare_diffusion_and_rejects_stratonovich(runs):
-    m = runs["ito"]
-    D, se = d_r(m)
+    m, r = runs["ito"]
+    D, se = d_r(r)
     assert abs(D - m.D0) < Z * se
     strat = ScalarContinuum(reading="stratonovich", dx=m.dx, **BASE)
     assert abs(D - strat.predicted_diffusion("continuum")) > Z * se  # negative control
 
 
 def test_stratonovich_rejects_ito_and_the_notes_literal_coefficient(runs):
-    m = runs["strat"]
-    D, se = d_r(m)
+    m, r = runs["strat"]
+    D, se = d_r(r)
     assert D - m.D0 > Z * se
     assert m.predicted_diffusion("notes") - D > Z * se  # sigma^2 Lambda / 2 is pi x too big
 
@@ -193,11 +220,11 @@ def test_stratonovich_rejects_ito_and_the_notes_literal_coefficient(runs):
 def test_width_grows_linearly(runs):
     """Variance of the averaged response vs depth: each depth within Z standard errors
     of 2 D t with the fitted D."""
-    for m in runs.values():
-        D, _ = d_r(m)
-        t = m.coords["depth"][1][1:]
-        wdt = m.variables["response_width"][1][1:]
-        se = m.variables["response_width_stderr"][1][1:]
+    for _, r in runs.values():
+        D, _ = d_r(r)
+        t = r.coords["depth"][1][1:]
+        wdt = r.variables["response_width"][1][1:]
+        se = r.variables["response_width_stderr"][1][1:]
         assert np.all(np.abs(wdt - 2 * D * t) < Z * se + 1e-9)
 
 
@@ -220,32 +247,33 @@ def test_pile_D0_zero_matches_piecewise_linear_solution():
     measured order 0.66; the L1 error at order ~1.4.  Bands: max order > 0.5, L1 > 1."""
     emax, el1 = [], []
     for dx in (0.2, 0.1, 0.05, 0.025):
-        p = ScalarPile(D0=0.0, dx=dx, **PILE).compute(("profile", "profile_analytic",
-                                                        "total_weight"))
-        e = p.variables["profile"][1] - p.variables["profile_analytic"][1]
+        p = ScalarPile(D0=0.0, dx=dx, **PILE)
+        r = p.compute(("profile", "profile_analytic", "total_weight"))
+        e = r.variables["profile"][1] - r.variables["profile_analytic"][1]
         emax.append(np.abs(e).max())
         el1.append(np.abs(e).sum() * dx)
-        assert abs(p.variables["total_weight"][1] / p.pile_weight - 1) < 1e-13
+        assert abs(r.variables["total_weight"][1] / p.pile_weight - 1) < 1e-13
     omax = np.log2(np.array(emax[:-1]) / np.array(emax[1:]))
     ol1 = np.log2(np.array(el1[:-1]) / np.array(el1[1:]))
     assert np.all(omax > 0.5) and np.all(ol1 > 1.0), (omax, ol1)
-    assert emax[-1] < 0.01 * p.variables["profile"][1].max()
+    assert emax[-1] < 0.01 * r.variables["profile"][1].max()
 
 
 @pytest.mark.parametrize("D0", [0.0, 0.1, 1.0])
 def test_pile_dip_and_total_weight(D0):
-    p = ScalarPile(D0=D0, dx=0.05, **PILE).compute(("profile", "total_weight"))
-    w, x = p.variables["profile"][1], p.coords["x"][1]
+    p = ScalarPile(D0=D0, dx=0.05, **PILE)
+    r = p.compute(("profile", "total_weight"))
+    w, x = r.variables["profile"][1], r.coords["x"][1]
     centre = np.interp(0.0, x, w)
     assert centre < 0.2 * w.max()
     assert abs(x[np.argmax(w)]) > 5.0  # maxima near +-V0 t = +-10
-    assert abs(p.variables["total_weight"][1] / p.pile_weight - 1) < 1e-12
+    assert abs(r.variables["total_weight"][1] / p.pile_weight - 1) < 1e-12
     np.testing.assert_allclose(w, w[::-1], rtol=0, atol=1e-12 * w.max())
 
 
 def test_pile_without_bias_has_no_dip():
-    p = ScalarPile(V0=0.0, c=2.0, height=10.0, dx=0.05).compute()
-    w, x = p.variables["profile"][1], p.coords["x"][1]
+    r = ScalarPile(V0=0.0, c=2.0, height=10.0, dx=0.05).compute()
+    w, x = r.variables["profile"][1], r.coords["x"][1]
     assert np.interp(0.0, x, w) > 0.99 * w.max()
 
 
@@ -269,20 +297,31 @@ def test_pile_small_D0_approaches_D0_zero():
     (dict(dx=0.3), "dx"), (dict(reading="ito", D0=0.1, sigma=1.0), "D0"),
 ])
 def test_continuum_bad_parameters(kw, name):
-    with pytest.raises(ValueError) as e:
+    with pytest.raises(FieldError) as e:
         ScalarContinuum(**{**dict(width=16.0, depth=2.0, dx=0.25), **kw})
-    assert str(e.value).startswith(name)
+    assert e.value.field == name and str(e.value).startswith(f"{name}: ")
 
 
-def test_continuum_bad_compute_arguments():
+@pytest.mark.parametrize("samples, observables, path", [
+    (0, None, "samples"), (-1, None, "samples"), (1.5, None, "samples"),
+    (True, None, "samples"),
+    (1, {"stress": {}}, "observables.stress"),
+    (1, {"response_mean": {"force": 0}}, "observables.response_mean.force"),
+    (1, {"response_mean": {"fit_start": 0.5}}, "observables.response_mean.fit_start"),
+    (1, {"response_width": {"fit_start": 1.0}}, "observables.response_width.fit_start"),
+    (1, {"response_width": {"fit_start": 0.5},
+         "diffusion_renormalised": {"fit_start": 0.25}},
+     "observables.diffusion_renormalised.fit_start"),
+    (1, {"response_mean": {"x0": 1.0}, "response_width": {"x0": 2.0}},
+     "observables.response_width.x0"),
+    (1, {"weight_mean": {"x0": 1.0}}, "observables.weight_mean.x0"),
+])
+def test_continuum_bad_compute_arguments(samples, observables, path):
     m = ScalarContinuum(width=16.0, depth=1.0, dx=0.5, n_depths=1)
-    for samples in (0, -1, 1.5):
-        with pytest.raises(ValueError, match="^samples"):
-            m.compute(samples, rng=1)
-    with pytest.raises(ValueError, match="^observables"):
-        m.compute(1, rng=1, observables={"stress": {}})
-    with pytest.raises(ValueError, match="^force"):
-        m.compute(1, rng=1, observables={"response_mean": {"force": 0}})
+    with pytest.raises(FieldError) as e:
+        m.compute(samples, rng=1, **({} if observables is None else
+                                     {"observables": observables}))
+    assert e.value.field == path
 
 
 @pytest.mark.parametrize("kw, name", [
@@ -291,6 +330,16 @@ def test_continuum_bad_compute_arguments():
     (dict(half_width=5.0), "half_width"), (dict(cfl=2.0), "cfl"),
 ])
 def test_pile_bad_parameters(kw, name):
-    with pytest.raises(ValueError) as e:
+    with pytest.raises(FieldError) as e:
         ScalarPile(**{**dict(V0=1.0, c=2.0), **kw})
-    assert str(e.value).startswith(name)
+    assert e.value.field == name and str(e.value).startswith(f"{name}: ")
+
+
+def test_pile_bad_observables():
+    p = ScalarPile(V0=1.0, c=2.0, height=2.0, dx=0.5)
+    for observables, path in ((("profile", "dip"), "observables.dip"),
+                              ({"profile": {"x0": 1.0}}, "observables.profile.x0"),
+                              ((), "observables")):
+        with pytest.raises(FieldError) as e:
+            p.compute(observables)
+        assert e.value.field == path

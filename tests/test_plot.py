@@ -1,10 +1,14 @@
-"""glassgrain.plot: a figure for every shipped scene from both engines, saved and checked
-not to be blank; the Josserand, Nowak and aging figures' contents; clear errors for a
-Dataset that lacks what a figure needs; the atomic save and ``main`` for the CLI."""
+"""glassgrain.plot and the models' figures: a figure for every shipped scene from both
+engines, saved and checked not to be blank; the default figure read from the data, not
+from names; the refusal of Datasets of different models or default figures; the generic
+figure of any model; the Kovacs, Josserand, Nowak, aging and statics figures' contents;
+clear errors for a Dataset that lacks what a figure needs; the atomic save and ``main``
+for the CLI."""
 
 from __future__ import annotations
 
 import pathlib
+import tomllib
 
 import matplotlib
 
@@ -17,11 +21,14 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import FancyArrowPatch  # noqa: E402
 
 import glassgrain  # noqa: E402
-from glassgrain import plot  # noqa: E402
+from glassgrain import plot, registry  # noqa: E402
+from glassgrain.errors import OutputError, OutputExistsError, PlotError  # noqa: E402
+from glassgrain.models import trap_figures  # noqa: E402
+
+import telegraph  # noqa: E402
+from conftest import DYNAMICS_SCENES  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-from conftest import DYNAMICS_SCENES
-
 PROTOCOLS = DYNAMICS_SCENES       # the trap-model scenes; statics: test_statics_scenes.py
 IDS = [p.stem for p in PROTOCOLS]
 ENGINES = ("master", "stochastic")
@@ -37,7 +44,7 @@ def _small_overrides(scene):
     log-spaced output times on the shortened protocol (triggered ones keep their times;
     outputs after the shortened end are nan, which the figures must tolerate)."""
     over = {}
-    for i, step in enumerate(scene.table["protocol"]):
+    for i, step in enumerate(tomllib.loads(scene.text)["protocol"]):
         if "duration" in step and step["duration"] > DURATION_CAP:
             over[f"protocol[{i}].duration"] = DURATION_CAP
     sched = scene.schedule
@@ -85,6 +92,24 @@ def _kind_for(stem):
     return next(k for prefix, k in EXPECTED_KIND.items() if stem.startswith(prefix))
 
 
+def _renamed(ds, name):
+    """``ds`` as if its scene were called ``name`` (attribute and scene text)."""
+    out = ds.copy()
+    old = ds.attrs["scene_name"]
+    out.attrs["scene_name"] = name
+    out.attrs["scene"] = ds.attrs["scene"].replace(f'name = "{old}"', f'name = "{name}"')
+    assert f'name = "{name}"' in out.attrs["scene"]
+    return out
+
+
+@pytest.fixture
+def toy():
+    """The test suite's telegraph model, registered for one test."""
+    registry.register(telegraph.SPEC, replace=True)
+    yield telegraph.SPEC
+    registry.unregister(telegraph.KIND)
+
+
 # -- every shipped scene, both engines -------------------------------------------------
 
 def test_there_are_shipped_protocols():
@@ -102,25 +127,167 @@ def test_every_scene_gives_a_drawn_figure(path, engine, tmp_path):
     assert_not_blank(out)
     assert ds.attrs["title"] in fig.get_suptitle() or path.stem.startswith("josserand")
     assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]   # no temp left
+    for ax in fig.axes:
+        assert ax.get_ylabel(), f"{path.stem}: an axes without a y label"
 
 
 @pytest.mark.parametrize("path", PROTOCOLS, ids=IDS)
-def test_kind_is_detected_from_the_scene(path):
-    assert plot.detect_kind([dataset(path.stem, "master")]) == _kind_for(path.stem)
+def test_default_figure_is_read_from_the_data(path):
+    assert plot.default_kind(dataset(path.stem, "master")) == _kind_for(path.stem)
 
 
-def test_blank_check_can_fail(tmp_path):
-    empty = Figure()
-    empty.add_subplot()
-    out = plot.save(empty, tmp_path / "empty.png")
-    with pytest.raises(AssertionError):
-        assert_not_blank(out)
+# -- names do not choose figures -------------------------------------------------------
 
+@pytest.mark.parametrize("path", PROTOCOLS, ids=IDS)
+def test_renaming_a_scene_does_not_change_its_default_figure(path, tmp_path):
+    ds = dataset(path.stem, "master")
+    expected = _kind_for(path.stem)
+    # a name (and a file name) that spells every other figure
+    misleading = "-".join(k for k in EXPECTED_KIND.values() if k != expected)
+    renamed = _renamed(ds, misleading)
+    assert plot.default_kind(renamed) == expected
+    file = tmp_path / f"{misleading}.nc"
+    glassgrain.write_netcdf(renamed, file)
+    assert plot.default_kind(file) == expected
+    assert plot.default_kind(_renamed(ds, "untitled")) == expected
+
+
+def test_a_renamed_scene_runs_to_the_same_figure():
+    scene = glassgrain.load_scene(ROOT / "protocols" / "aging_glass.toml")
+    renamed = scene.with_overrides({"scene.name": "kovacs-josserand-nowak"})
+    assert renamed.name == "kovacs-josserand-nowak"
+    ds = glassgrain.run(renamed, engine="master")
+    assert plot.default_kind(ds) == "aging"
+    a, b = plot.figure(ds), plot.figure(dataset("aging_glass", "master"))
+    assert len(a.axes) == len(b.axes)
+    for ax, bx in zip(a.axes, b.axes):
+        assert len(ax.get_lines()) == len(bx.get_lines())
+        for la, lb in zip(ax.get_lines(), bx.get_lines()):
+            np.testing.assert_array_equal(la.get_ydata(), lb.get_ydata())
+
+
+def test_josserand_reference_is_the_unchanged_preparation_not_the_name():
+    # the name "moderate" on the strong preparation does not make it the reference
+    items = [dataset("josserand_weak", "master"),
+             _renamed(dataset("josserand_moderate", "master"), "josserand-strong"),
+             _renamed(dataset("josserand_strong", "master"), "josserand-moderate")]
+    labels = [t.get_text() for t in plot.figure(items).axes[0].get_legend().get_texts()]
+    ref = [s for s in labels if "reference" in s]
+    assert len(ref) == 1 and "$\\Gamma_a$ = 1," in ref[0], labels
+
+
+def test_josserand_reference_falls_back_to_the_middle_preparation():
+    scene = glassgrain.load_scene(ROOT / "protocols" / "josserand_moderate.toml")
+    middle = glassgrain.run(scene, engine="master", overrides={"protocol[0].Gamma_a": 1.5})
+    items = [dataset("josserand_strong", "master"), middle,
+             dataset("josserand_weak", "master")]
+    labels = [t.get_text() for t in plot.figure(items).axes[0].get_legend().get_texts()]
+    ref = [s for s in labels if "reference" in s]
+    assert len(ref) == 1 and "$\\Gamma_a$ = 1.5," in ref[0], labels
+
+
+# -- one model kind, one default figure ------------------------------------------------
+
+def test_datasets_of_different_model_kinds_are_refused(toy, tmp_path):
+    trap_ds = dataset("compaction_granular", "master")
+    toy_ds = glassgrain.run(glassgrain.loads_scene(telegraph.EXAMPLE, "toy.toml"))
+    a, b = tmp_path / "trap_run.nc", tmp_path / "toy_run.nc"
+    glassgrain.write_netcdf(trap_ds, a)
+    glassgrain.write_netcdf(toy_ds, b)
+    for kind in (None, "generic"):
+        with pytest.raises(PlotError, match="different model kinds") as info:
+            plot.figure([a, b], kind=kind)
+        message = str(info.value)
+        assert str(a) in message and str(b) in message and "\n" not in message
+    with pytest.raises(PlotError, match="different model kinds"):
+        plot.main([a, b], tmp_path / "mixed.png")
+    assert not (tmp_path / "mixed.png").exists()
+
+
+def test_a_dataset_mixing_kinds_in_memory_is_refused():
+    ds = dataset("compaction_granular", "master")
+    other = ds.copy()
+    other.attrs["model_kind"] = "qmodel"
+    with pytest.raises(PlotError, match="different model kinds"):
+        plot.figure([ds, other])
+
+
+def test_different_default_figures_are_refused_unless_a_kind_is_given():
+    items = [dataset("kovacs_glass", "master"), dataset("aging_glass", "master")]
+    with pytest.raises(PlotError, match="different default figures") as info:
+        plot.figure(items)
+    assert "kovacs" in str(info.value) and "aging" in str(info.value)
+    assert "\n" not in str(info.value)
+    fig = plot.figure(items, kind="generic")
+    assert len(fig.axes[0].get_legend().get_texts()) >= 2     # one entry per run
+
+
+def test_a_dataset_without_a_model_kind_is_refused():
+    ds = dataset("compaction_granular", "master").copy()
+    del ds.attrs["model_kind"]
+    with pytest.raises(PlotError, match="model_kind"):
+        plot.figure(ds)
+
+
+def test_a_figure_that_takes_one_dataset_refuses_two():
+    items = [dataset("nowak_cycle", "master"), dataset("nowak_cycle", "stochastic")]
+    with pytest.raises(PlotError, match="at most 1"):
+        plot.figure(items)
+    with pytest.raises(PlotError, match="takes one Dataset"):
+        trap_figures.nowak([(ds, "x") for ds in items])
+
+
+# -- the generic figure ----------------------------------------------------------------
 
 @pytest.mark.parametrize("engine", ENGINES)
-def test_generic_figure_has_log_time_drive_panel_and_histogram(engine):
+def test_generic_figure_is_every_variable_against_time(engine):
     ds = dataset("compaction_granular", engine)
     fig = plot.figure(ds, kind="generic")
+    series = [v for v in ds.data_vars if ds[v].dims[-1] == "time"]
+    assert {"density", "free_volume", "activity"} <= set(series)
+    assert len(fig.axes) == len(series)
+    assert all(ax.get_xscale() == "log" for ax in fig.axes)
+    for ax, var in zip(fig.axes, series):
+        assert ds[var].attrs["long_name"].split()[0] in ax.get_ylabel()
+        assert "dimensionless" in ax.get_ylabel()
+    assert "number of taps" in fig.axes[-1].get_xlabel()
+    if engine == "stochastic":
+        assert fig.axes[0].collections, "no replica band"
+
+
+def test_generic_figure_of_a_model_the_package_does_not_know(toy, tmp_path):
+    ds = glassgrain.run(glassgrain.loads_scene(telegraph.EXAMPLE, "toy.toml"),
+                        engine="sampled")
+    fig = plot.figure(ds, kind="generic")
+    assert len(fig.axes) == 1
+    assert fig.axes[0].collections, "no replica band"
+    assert "mean occupation" in fig.axes[0].get_ylabel()
+    assert "time" in fig.axes[0].get_xlabel()
+    assert_not_blank(plot.save(fig, tmp_path / "toy.png", dpi=DPI))
+    with pytest.raises(PlotError, match="unknown figure kind 'aging'"):
+        plot.figure(ds, kind="aging")
+
+
+def test_generic_figure_needs_a_time_dimension():
+    ds = dataset("aging_glass", "master").drop_dims("time")
+    with pytest.raises(PlotError, match="'time' dimension"):
+        plot.figure(ds, kind="generic")
+
+
+def test_time_axis_noun_comes_from_the_dataset():
+    ds = dataset("compaction_granular", "master")
+    assert "number of taps" in plot.figure(ds).axes[-2].get_xlabel()
+    other = ds.copy()
+    other.attrs["time_name"] = "cycles"
+    assert "cycles t" in plot.figure(other).axes[-2].get_xlabel()
+
+
+# -- compaction ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_compaction_figure_has_log_time_drive_panel_and_histogram(engine):
+    ds = dataset("compaction_granular", engine)
+    fig = plot.figure(ds, kind="compaction")
     axes = fig.axes
     n_obs = len([v for v in ("density", "free_volume", "activity") if v in ds])
     # observables, the drive, the histogram panel
@@ -167,7 +334,7 @@ def test_nowak_figure_has_arrows_both_ways(engine):
             if "replica" in ds.dims else np.isfinite(ds["density"].values).sum())
     assert len(arrows) == n - 1
     colours = {matplotlib.colors.to_hex(a.get_edgecolor()) for a in arrows}
-    assert {plot._UP, plot._DOWN} <= colours
+    assert {trap_figures.UP, trap_figures.DOWN} <= colours
     assert "tap intensity" in ax.get_xlabel()
 
 
@@ -192,17 +359,21 @@ def test_aging_figure_collapses_on_lag_over_tw():
     assert len(lines) == len(tw)
     for ln, ln2, w in zip(lines, scaled.get_lines(), tw):
         np.testing.assert_allclose(ln2.get_xdata(), ln.get_xdata() / w)
+    assert f"Tg = {ds.attrs['model_Tg']:g}" in fig.get_suptitle()
 
 
 # -- Kovacs ----------------------------------------------------------------------------
 
-def test_kovacs_departure_is_measured_from_the_equilibrium_at_T2():
-    ds = dataset("kovacs_glass", "master")
-    fig = plot.figure(ds)
+def _departure(fig):
     dep = fig.axes[-1]
     assert dep.get_xscale() == "log"
     curve = max(dep.get_lines(), key=lambda ln: len(ln.get_xdata()))   # not the y = 0 line
-    x, y = curve.get_xdata(), curve.get_ydata()
+    return curve.get_xdata(), curve.get_ydata()
+
+
+def test_kovacs_departure_is_measured_from_the_equilibrium_at_T2():
+    ds = dataset("kovacs_glass", "master")
+    x, y = _departure(plot.figure(ds))
     t_abs, e = ds["time_absolute"].values, ds["energy"].values
     ts = float(ds["step_start"].values[-1])
     keep = (t_abs > ts) & np.isfinite(e)
@@ -211,30 +382,52 @@ def test_kovacs_departure_is_measured_from_the_equilibrium_at_T2():
     np.testing.assert_allclose(y, e[keep] - t2 / (t2 - 1.0))     # Tg = 1
 
 
+def test_kovacs_reference_is_read_from_the_equilibrium_the_engine_wrote():
+    ds = dataset("kovacs_glass", "master")
+    shifted = ds.assign_coords(equilibrium_energy=ds["equilibrium_energy"] + 0.25)
+    (_, y), (_, y_shifted) = _departure(plot.figure(ds)), _departure(plot.figure(shifted))
+    np.testing.assert_allclose(y_shifted, y - 0.25)
+
+
+def test_kovacs_without_an_equilibrium_departs_from_the_switching_value():
+    ds = dataset("kovacs_granular", "master")
+    assert np.all(np.isnan(ds["equilibrium_density"].values))
+    reaches = tomllib.loads(ds.attrs["scene"])["protocol"][0]["reaches"]
+    x, y = _departure(plot.figure(ds))
+    keep = (ds["time"].values > 0) & np.isfinite(ds["density"].values)
+    np.testing.assert_allclose(y, ds["density"].values[keep] - reaches)
+
+
 # -- errors ----------------------------------------------------------------------------
 
 def test_missing_variable_raises_naming_it(tmp_path):
     ds = dataset("aging_glass", "master").drop_vars("correlation")
-    with pytest.raises(ValueError, match="correlation"):
+    with pytest.raises(PlotError, match="correlation"):
         plot.figure(ds, kind="aging")
     path = tmp_path / "no_energy.nc"
     glassgrain.write_netcdf(dataset("kovacs_glass", "master").drop_vars("energy"), path)
-    with pytest.raises(ValueError, match="energy") as info:
+    with pytest.raises(PlotError, match="energy") as info:
         plot.main([path], tmp_path / "fig.png", kind="kovacs")
     assert str(path) in str(info.value)
     assert not (tmp_path / "fig.png").exists()
 
 
 def test_a_single_step_run_has_no_switch_for_kovacs():
-    with pytest.raises(ValueError, match="step"):
+    with pytest.raises(PlotError, match="step"):
         plot.figure(dataset("compaction_granular", "master"), kind="kovacs")
 
 
 def test_unknown_kind_and_missing_file(tmp_path):
-    with pytest.raises(ValueError, match="unknown figure kind"):
+    with pytest.raises(PlotError, match="unknown figure kind") as info:
         plot.figure(dataset("kovacs_glass", "master"), kind="spaghetti")
-    with pytest.raises(ValueError, match="no such file"):
+    assert "generic" in str(info.value)            # the choices are listed
+    with pytest.raises(PlotError, match="no such file"):
         plot.main([tmp_path / "absent.nc"])
+    not_nc = tmp_path / "not.nc"
+    not_nc.write_text("not a netCDF file")
+    with pytest.raises(PlotError, match="cannot read") as info:
+        plot.main([not_nc])
+    assert str(not_nc) in str(info.value)
 
 
 # -- main and save ---------------------------------------------------------------------
@@ -249,23 +442,65 @@ def test_main_reads_files_and_writes_next_to_the_first(tmp_path):
     assert out == tmp_path / "josserand_weak.png"
     assert_not_blank(out)
     assert sorted(p.suffix for p in tmp_path.iterdir()) == [".nc"] * 3 + [".png"]
+    with pytest.raises(OutputExistsError):
+        plot.main(paths)
+    assert plot.main(paths, overwrite=True) == out
 
 
 def test_save_replaces_atomically_and_leaves_no_temp_on_failure(tmp_path, monkeypatch):
     target = tmp_path / "fig.png"
     target.write_bytes(b"old")
     fig = plot.figure(dataset("kovacs_glass", "master"))
+    with pytest.raises(OutputExistsError):
+        plot.save(fig, target)
+    assert target.read_bytes() == b"old"
 
     def broken(*args, **kwargs):
         raise RuntimeError("disk full")
 
     monkeypatch.setattr(fig, "savefig", broken)
     with pytest.raises(RuntimeError):
-        plot.save(fig, target)
+        plot.save(fig, target, overwrite=True)
     assert target.read_bytes() == b"old"
     assert [p.name for p in tmp_path.iterdir()] == ["fig.png"]
     monkeypatch.undo()
-    plot.save(fig, target)
+    plot.save(fig, target, overwrite=True)
     assert_not_blank(target)
-    with pytest.raises(ValueError, match="does not exist"):
+    with pytest.raises(OutputError, match="does not exist"):
         plot.save(fig, tmp_path / "nowhere" / "fig.png")
+
+
+# -- statics ---------------------------------------------------------------------------
+
+def _qmodel_flat():
+    return glassgrain.run(ROOT / "protocols" / "qmodel_flat.toml", samples=2,
+                          overrides={"model.width": 64, "model.depth": 64,
+                                     "run.observables[0].depths": [16, 64]})
+
+
+def test_statics_figure_labels_every_axis_and_draws_the_stated_reference_law(tmp_path):
+    from scipy import stats
+    from glassgrain.models.statics_figures import statics
+
+    ds = _qmodel_flat()
+    assert plot.default_kind(ds) == "statics"
+    # the engine states the flat 1+1 q-model's law (N = 2); the figure draws what it says
+    assert ds.attrs["reference_law"] == "gamma" and ds.attrs["reference_law_shape"] == 2
+    with_law = ds.copy()
+    without = ds.copy()
+    for key in ("reference_law", "reference_law_shape"):
+        without.attrs.pop(key, None)
+    for d in (with_law, without):
+        fig = plot.figure(d)
+        assert_not_blank(plot.save(fig, tmp_path / "statics.png", dpi=DPI, overwrite=True))
+        for ax in fig.axes:
+            assert ax.get_xlabel() and ax.get_ylabel()
+    pdf_ax = statics([(with_law, "flat")]).axes[0]
+    dashed = [ln for ln in pdf_ax.get_lines() if ln.get_linestyle() == "--"]
+    assert len(dashed) == 1
+    u = ds["w_bin"].values
+    np.testing.assert_allclose(dashed[0].get_ydata(), stats.gamma.pdf(u, 2, scale=0.5))
+    pdf_ax = statics([(without, "flat")]).axes[0]
+    assert not [ln for ln in pdf_ax.get_lines() if ln.get_linestyle() == "--"]
+    with pytest.raises(PlotError, match="takes one Dataset"):
+        statics([(ds, "a"), (ds, "b")])

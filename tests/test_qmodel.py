@@ -6,7 +6,9 @@
 * physics of the notes ("The Scalar Model I"): <w> = depth w0 exactly; the flat law's
   Gamma(N) weight distribution; the truncated law's stretched tail; the Takayasu
   exponents; the un-averaged response ("The Scalar Model II");
-* validation: every bad parameter or option is a ValueError naming it first.
+* validation: every bad parameter or option is a FieldError naming its path (the
+  parameter, or observables.<name>.<option>); the model is frozen and compute returns
+  its results without storing them on it.
 
 Statistical tests use fixed seeds and bounds for an overall false-alarm probability of
 about 1e-3 per test (Bonferroni over the comparisons inside a test). Exponent fits are
@@ -16,6 +18,7 @@ and fit range (systematic), measured on this lattice, not by the statistical err
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -24,7 +27,8 @@ from scipy import integrate, stats
 from scipy.optimize import curve_fit
 
 from glassgrain import rng as grng
-from glassgrain.output import make_dataset
+from glassgrain.errors import FieldError
+from glassgrain.output import Result, make_dataset
 from glassgrain.statics import qmodel as Q
 from glassgrain.statics.qmodel import (Dirichlet, Flat, Power, QModel, Takayasu,
                                        Truncated, make_law)
@@ -84,24 +88,27 @@ def naive(dimension, N, w0, W, H, qrows, overload=None):
     return np.array(ws), np.array(gs)
 
 
-class Replay(Q.Law):
+@dataclasses.dataclass(frozen=True, eq=False)
+class Replay(Q.Flat):
     """A 'law' that hands the driver prescribed fractions, in the order it asks for
-    them: per sample, an (N, H, sites) array, consumed row block by row block."""
+    them: per sample, an (N, sites * H) array, consumed row block by row block. A Flat
+    subclass only so that QModel's law declaration (the laws a scene may name) admits
+    it; its cursor (sample, position) is the one mutable part, as a replay's must be."""
 
-    name = "replay"
-
-    def __init__(self, qs):
-        self.qs = [q.reshape(q.shape[0], -1) for q in qs]
-        self.sample_no = -1
-        self.pos = 0
+    qs: tuple = ()
+    cursor: list = dataclasses.field(default_factory=lambda: [-1, 0])
 
     def _draw(self, rng, n, N):
-        if self.sample_no < 0 or self.pos >= self.qs[self.sample_no].shape[1]:
-            self.sample_no += 1
-            self.pos = 0
-        out = self.qs[self.sample_no][:, self.pos:self.pos + n]
-        self.pos += n
-        return np.ascontiguousarray(out)
+        sample, pos = self.cursor
+        if sample < 0 or pos >= self.qs[sample].shape[1]:
+            sample, pos = sample + 1, 0
+        self.cursor[:] = [sample, pos + n]
+        return np.ascontiguousarray(self.qs[sample][:, pos:pos + n])
+
+
+def replay(qs):
+    """A Replay of per-sample (N, H, sites) fraction arrays."""
+    return Replay(tuple(q.reshape(q.shape[0], -1) for q in qs))
 
 
 LATTICES = [(1, 2), (1, 3), (2, 4)]
@@ -121,9 +128,8 @@ def test_kernel_matches_naive_reference(dimension, N):
            "weight_pdf": {"depths": [3, H], "bins": 7, "range": [0.2, 2.0]},
            "weight_correlation": {"depths": [1, 4, H]},
            "centroid_var": {}, "participation": {}}
-    m = QModel(dimension, N, law=Replay(qs), w0=w0, width=W, depth=H)
-    m.compute(samples, rng=0, observables=obs)
-    V = {k: v[1] for k, v in m.variables.items()}
+    m = QModel(dimension, N, law=replay(qs), w0=w0, width=W, depth=H)
+    V = {k: v[1] for k, v in m.compute(samples, rng=0, observables=obs).variables.items()}
     shape = (W,) * dimension
     ref = [naive(dimension, N, w0, W, H, q.reshape((N, H) + shape).swapaxes(0, 1),
                  overload) for q in qs]
@@ -176,12 +182,12 @@ def test_surface_overload_and_compact_q():
     W, H = 10, 6
     rng = np.random.default_rng(3)
     q = rng.random((1, H, W))
-    m = QModel(law=Replay([q]), width=W, depth=H)
-    m.compute(1, observables={"weights": {}, "response_sample": {"x0": 3}})
+    m = QModel(law=replay([q]), width=W, depth=H)
+    r = m.compute(1, observables={"weights": {}, "response_sample": {"x0": 3}})
     full = np.concatenate([q, 1.0 - q]).swapaxes(0, 1)
     w, g = naive(1, 2, 1.0, W, H, full, (3, 0, 1.0))
-    np.testing.assert_allclose(m.variables["weights"][1][0], w, rtol=1e-13)
-    np.testing.assert_allclose(m.variables["response_sample"][1][0], g, rtol=1e-13)
+    np.testing.assert_allclose(r.variables["weights"][1][0], w, rtol=1e-13)
+    np.testing.assert_allclose(r.variables["response_sample"][1][0], g, rtol=1e-13)
 
 
 def test_samples_are_reproducible_alone():
@@ -305,18 +311,38 @@ def test_truncated_acceptance(N, c):
     (lambda: Dirichlet(float("nan")), "alpha"), (lambda: Power(0), "gamma"),
     (lambda: Truncated(0), "q_max"), (lambda: Truncated(1.2), "q_max"),
     (lambda: Truncated(0.5).sample(np.random.default_rng(), 3, 2), "q_max"),
-    (lambda: QModel(law=Truncated(0.3), neighbours=3), "q_max"),
+    (lambda: QModel(law=Truncated(0.3), neighbours=3), "law.q_max"),
     (lambda: make_law("gauss"), "name"), (lambda: make_law("flat", alpha=1), "alpha"),
     (lambda: make_law("dirichlet", alpha=0), "alpha"),
+    (lambda: Flat().sample(np.random.default_rng(), 3, 1), "N"),
     (lambda: QModel(dimension=3), "dimension"), (lambda: QModel(neighbours=4), "neighbours"),
     (lambda: QModel(dimension=2, neighbours=2), "neighbours"),
     (lambda: QModel(width=-4), "width"), (lambda: QModel(width=2.5), "width"),
     (lambda: QModel(depth=0), "depth"), (lambda: QModel(w0=0), "w0"),
-    (lambda: QModel(law="flat"), "law"),
+    (lambda: QModel(law="flat"), "law"), (lambda: QModel(dimension=True), "dimension"),
 ])
 def test_bad_parameters_name_themselves(make, param):
-    with pytest.raises(ValueError, match=f"^{param}"):
+    with pytest.raises(FieldError) as e:
         make()
+    assert e.value.field == param
+    assert str(e.value).startswith(f"{param}: ")
+
+
+def test_model_is_frozen_and_compute_returns_its_results():
+    """compute stores nothing on the model (it is a frozen dataclass of its parameters)
+    and returns a Result; two computes of one model give the same numbers."""
+    m = QModel(law=Dirichlet(0.5), width=16, depth=12)
+    before = dataclasses.asdict(m)
+    a = m.compute(2, rng=3, observables={"weight_moment": {}})
+    b = m.compute(2, rng=3, observables={"weight_moment": {}})
+    assert isinstance(a, Result) and dataclasses.asdict(m) == before
+    assert not hasattr(m, "variables")
+    np.testing.assert_array_equal(a.variables["weight_moment"][1],
+                                  b.variables["weight_moment"][1])
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        m.width = 32
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        m.law.alpha = 1.0
 
 
 def test_make_law():
@@ -327,29 +353,51 @@ def test_make_law():
     assert make_law("power", gamma=2) == Power(2)
 
 
-@pytest.mark.parametrize("obs,opt", [
-    ({"stress": {}}, "stress"),
-    ({"weight_pdf": {"bins": 10}}, "depths"),
-    ({"weight_pdf": {"depths": [0]}}, "depths"),
-    ({"weight_pdf": {"depths": [5], "bins": 0}}, "bins"),
-    ({"weight_pdf": {"depths": [5], "range": [2, 1]}}, "range"),
-    ({"weight_pdf": {"depths": [5], "range": [0, 1], "spacing": "log"}}, "range"),
-    ({"weight_pdf": {"depths": [5], "spacing": "cubic"}}, "spacing"),
-    ({"weight_pdf": {"depths": [5], "colour": 1}}, "colour"),
-    ({"weight_moment": {"orders": []}}, "orders"),
-    ({"response_mean": {"x0": 99}}, "x0"),
-    ({"response_mean": {"depth0": 20}}, "depth0"),
-    ({"response_mean": {"x0": 1}, "centroid_var": {"x0": 2}}, "x0"),
-    ({"response_sample": {"count": 0}}, "count"),
-    ({"weights": {"count": 2}, "response_sample": {"count": 3}}, "count"),
-    ({"weight_correlation": {}}, "depths"),
+@pytest.mark.parametrize("obs,path", [
+    ({"stress": {}}, "observables.stress"),
+    ({"weight_pdf": {"bins": 10}}, "observables.weight_pdf.depths"),
+    ({"weight_pdf": {"depths": [0]}}, "observables.weight_pdf.depths[0]"),
+    ({"weight_pdf": {"depths": [5, 11]}}, "observables.weight_pdf.depths[1]"),
+    ({"weight_pdf": {"depths": [5, 5]}}, "observables.weight_pdf.depths"),
+    ({"weight_pdf": {"depths": [5], "bins": 0}}, "observables.weight_pdf.bins"),
+    ({"weight_pdf": {"depths": [5], "range": [2, 1]}}, "observables.weight_pdf.range[1]"),
+    ({"weight_pdf": {"depths": [5], "range": [0, 1], "spacing": "log"}},
+     "observables.weight_pdf.range[0]"),
+    ({"weight_pdf": {"depths": [5], "spacing": "cubic"}}, "observables.weight_pdf.spacing"),
+    ({"weight_pdf": {"depths": [5], "colour": 1}}, "observables.weight_pdf.colour"),
+    ({"weight_pdf": {"depths": [5], "stride": 9}}, "observables.weight_pdf.stride"),
+    ({"weight_moment": {"orders": []}}, "observables.weight_moment.orders"),
+    ({"weight_mean": {"bins": 3}}, "observables.weight_mean.bins"),
+    ({"response_mean": {"x0": 99}}, "observables.response_mean.x0"),
+    ({"response_mean": {"depth0": 20}}, "observables.response_mean.depth0"),
+    ({"response_mean": {"x0": 1}, "centroid_var": {"x0": 2}},
+     "observables.centroid_var.x0"),
+    ({"response_sample": {"count": 0}}, "observables.response_sample.count"),
+    ({"weights": {"count": 2}, "response_sample": {"count": 3}},
+     "observables.response_sample.count"),
+    ({"weight_correlation": {}}, "observables.weight_correlation.depths"),
     ({}, "observables"),
 ])
-def test_bad_observables_name_the_option(obs, opt):
-    with pytest.raises(ValueError, match=f"^{opt}"):
+def test_bad_observables_name_the_option(obs, path):
+    with pytest.raises(FieldError) as e:
         QModel(width=8, depth=10).compute(1, rng=0, observables=obs)
-    with pytest.raises(ValueError, match="^samples"):
+    assert e.value.field == path
+    with pytest.raises(FieldError) as e:
         QModel(width=8, depth=10).compute(0, rng=0, observables={"weight_mean": {}})
+    assert e.value.field == "samples"
+
+
+def test_shared_options_serve_every_observable():
+    """An overload option given to one response observable is the overload of all (one
+    per compute), and weights / response_sample keep one count (one sample dimension)."""
+    r = QModel(width=8, depth=10).compute(
+        3, rng=0, observables={"response_mean": {}, "centroid_var": {"x0": 2, "force": 3.0},
+                               "response_sample": {}, "weights": {"count": 2}})
+    for name in ("response_mean", "centroid_var", "response_sample"):
+        assert r.variables[name][2]["x0"] == 2 and r.variables[name][2]["force"] == 3.0
+    kept = {r.variables[name][1].shape[0] for name in ("response_sample", "weights")}
+    assert kept == {2}
+    np.testing.assert_allclose(r.variables["response_mean"][1].sum(axis=1), 3.0)
 
 
 def test_outputs_build_a_dataset():
@@ -384,9 +432,9 @@ def test_mean_weight_is_depth_times_w0(law, dimension, N):
     if isinstance(law, Truncated) and N == 4:
         law = Truncated(0.4)
     W = 64 if dimension == 1 else 8
-    m = QModel(dimension, N, law=law, w0=0.8, width=W, depth=60)
-    m.compute(3, rng=8, observables={"weight_mean": {}})
-    np.testing.assert_allclose(m.variables["weight_mean"][1], 0.8 * np.arange(1, 61),
+    r = QModel(dimension, N, law=law, w0=0.8, width=W, depth=60).compute(
+        3, rng=8, observables={"weight_mean": {}})
+    np.testing.assert_allclose(r.variables["weight_mean"][1], 0.8 * np.arange(1, 61),
                                rtol=1e-12)
 
 

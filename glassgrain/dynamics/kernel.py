@@ -329,7 +329,7 @@ def simulate(family, schedule, save, *, subsystems, replicas, rng_for_replica,
     res = {name: [] for name in ("mean", "hops", "hist", "corr", "trace", "start", "end",
                                  "bracket", "bounds", "out_t")}
     for rep in range(replicas):
-        # Output times are relative to the start of step ``times_from_step``; until it
+        # Output times are relative to the start of step ``save.from_step``; until it
         # starts they are parked beyond every time (nothing is recorded).
         sys_ = _Replica(family, subsystems, rng_for_replica(rep), initial_drive, batch,
                         rel_t + (0.0 if first_seg == 0 else np.inf), edges, tw, lags,
@@ -348,7 +348,7 @@ def simulate(family, schedule, save, *, subsystems, replicas, rng_for_replica,
             k, t = int(saved["k"]), float(saved["t"])
             bounds, bracket = np.array(saved["bounds"]), np.array(saved["bracket"])
 
-        def save():
+        def save_state():
             if checkpoint is not None:
                 checkpoint.save_arrays(entry, dict(sys_.state(), k=k, t=t, bounds=bounds,
                                                    bracket=bracket))
@@ -375,7 +375,7 @@ def simulate(family, schedule, save, *, subsystems, replicas, rng_for_replica,
                 bracket[schedule.step[k]] = width
                 k += 1
             bounds[k] = t
-            save()
+            save_state()
             report(t)
         bounds[K] = t
         res["mean"].append(sys_.acc_x / subsystems)
@@ -396,7 +396,7 @@ def simulate(family, schedule, save, *, subsystems, replicas, rng_for_replica,
     hops = np.where(past, np.nan, np.array(res["hops"]))
     # An output on a segment boundary belongs to the segment that ends there (a stair's
     # end shows that stair's drive), except at the time origin (t = 0, or the start of
-    # step times_from_step), which belongs to the segment that starts there.
+    # step save.from_step), which belongs to the segment that starts there.
     seg_at = np.array([np.clip(np.where(ot == bd[first_seg], first_seg,
                                         np.searchsorted(bd, ot, side="left") - 1), 0, K - 1)
                        for bd, ot in zip(res["bounds"], out_t)])

@@ -99,7 +99,7 @@ class MasterSolution:
     hops : (J,) float
         Expected cumulative hops per subsystem, ∫_0^t a(s) ds; nan after ``end_time``.
     histogram : (J, nbins) float or None
-        Fraction of subsystems with x in each bin of ``hist_edges``.
+        Fraction of subsystems with x in each bin of the histogram's edges.
     correlation : (ntw, nlags) float or None
         Pi(t_w + lag, t_w), the fraction that has not hopped in (t_w, t_w + lag];
         nan where t_w + lag > ``end_time``.

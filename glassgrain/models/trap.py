@@ -154,7 +154,8 @@ class CorrelationOptions:
 @dataclass(frozen=True)
 class TraceOptions:
     count: int = param(10, type="integer", low=1, high=10**4,
-                       doc="subsystems traced per replica (the first ones)")
+                       doc="subsystems traced per replica (the first ones; at most "
+                           "run.subsystems)")
 
     def __post_init__(self):
         schema.check(self)

@@ -64,185 +64,42 @@ at ``x = 0`` where the velocity ``V0 sign(x)`` diverges so no weight crosses the
 MUSCL upwind reconstruction with the monotonised-central limiter, central diffusion,
 SSP-RK2 in depth, and the source ``rho`` on the pile ``|x| <= c t`` integrated exactly over
 each cell and step, so the total weight equals the weight of the pile above to rounding.
+
+Compute objects
+---------------
+:class:`ScalarContinuum` and :class:`ScalarPile` are frozen dataclasses of their
+parameters (the ``[model]`` keys of a scene, declared with :func:`glassgrain.schema.param`
+and checked once, on construction); the grid and step they imply are properties. Their
+``compute`` returns a :class:`glassgrain.output.Result` and leaves the model unchanged;
+the numba kernels (:mod:`glassgrain.statics.continuum_kernel`) load only when a compute
+runs.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
-import numba
 import numpy as np
 
-from glassgrain.rng import child_generator, entropy_string, root_sequence
+from .. import schema
+from ..errors import FieldError
+from ..output import Result
+from ..rng import child_generator, entropy_string, root_sequence
+from ..schema import param
+from . import requests
+from .requests import RunOptions
 
-__all__ = ["ScalarContinuum", "ScalarPile", "pile_profile_analytic"]
+__all__ = ["ScalarContinuum", "ScalarPile", "pile_profile_analytic", "band_correlation",
+           "CONTINUUM_OPTIONS", "PILE_OPTIONS"]
 
 READINGS = ("stratonovich", "ito")
-
-
-# -- validation helpers ---------------------------------------------------------------------
-def _finite(name, value):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return v
-
-
-def _positive(name, value):
-    v = _finite(name, value)
-    if v <= 0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    return v
-
-
-def _nonnegative(name, value):
-    v = _finite(name, value)
-    if v < 0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-    return v
 
 
 def _attrs(long_name, **extra):
     a = {"long_name": long_name, "units": "1"}
     a.update(extra)
     return a
-
-
-# -- numba kernels (private; arrays in, arrays out) -----------------------------------------
-@numba.njit(cache=True)
-def _flux_increment(u, dv, dt, dx, D0, out):
-    """out_i = -(F_{i+1/2} - F_{i-1/2}) / dx on the periodic ring, face i+1/2 = dv[i]."""
-    n = u.shape[0]
-    kd = D0 * dt / dx
-    # Face n-1/2 (between cell n-1 and cell 0) closes the ring.
-    f_prev = dv[n - 1] * 0.5 * (u[n - 1] + u[0]) - kd * (u[0] - u[n - 1])
-    for i in range(n):
-        j = i + 1 if i + 1 < n else 0
-        f = dv[i] * 0.5 * (u[i] + u[j]) - kd * (u[j] - u[i])
-        out[i] = -(f - f_prev) / dx
-        f_prev = f
-
-
-@numba.njit(cache=True)
-def _advance(w, g, noise, dt, dx, D0, rho, heun, k1, k2, tmp):
-    """Advance the load field ``w`` (source ``rho``) and the response ``g`` (no source)
-    over ``noise.shape[0]`` depth steps, in place, with the same noise increments.
-
-    ``heun`` selects the stochastic Heun (Stratonovich) scheme, otherwise Euler-Maruyama
-    (Ito).  ``noise[s, i]`` is the integrated velocity ``dV`` on face i+1/2 at step s."""
-    n = w.shape[0]
-    src = rho * dt
-    for s in range(noise.shape[0]):
-        dv = noise[s]
-        for field in range(2):
-            u = w if field == 0 else g
-            q = src if field == 0 else 0.0
-            _flux_increment(u, dv, dt, dx, D0, k1)
-            if heun:
-                for i in range(n):
-                    tmp[i] = u[i] + k1[i] + q
-                _flux_increment(tmp, dv, dt, dx, D0, k2)
-                for i in range(n):
-                    u[i] += 0.5 * (k1[i] + k2[i]) + q
-            else:
-                for i in range(n):
-                    u[i] += k1[i] + q
-
-
-@numba.njit(cache=True)
-def _antideriv_overlap(y, xa, h):
-    """int_{-inf}^{y} clip(s - xa, 0, h) ds (the overlap of [xa, xa+h] with [., s])."""
-    if y <= xa:
-        return 0.0
-    if y <= xa + h:
-        return 0.5 * (y - xa) ** 2
-    return 0.5 * h * h + h * (y - xa - h)
-
-
-@numba.njit(cache=True)
-def _pile_source(xl, h, c, t0, t1, rho, out):
-    """Cell and step average of rho * 1{|x| <= c t} over [t0, t1] (exact).
-
-    For a cell [a, a+h] at x >= 0 the covered length at depth s is clip(c s - a, 0, h); its
-    depth integral is (F(c t1) - F(c t0)) / c with F the antiderivative above."""
-    n = out.shape[0]
-    dtt = t1 - t0
-    for i in range(n):
-        a = xl + i * h
-        b = a + h
-        if a >= 0.0:
-            lo = a
-        elif b <= 0.0:
-            lo = -b
-        else:  # a cell straddling the axis (not used: there is a face at 0)
-            lo = 0.0
-        cover = (_antideriv_overlap(c * t1, lo, h) - _antideriv_overlap(c * t0, lo, h)) / c
-        out[i] = rho * cover / (h * dtt)
-
-
-@numba.njit(cache=True)
-def _mc_slope(dl, dr):
-    """Monotonised-central limited slope (cell units)."""
-    if dl * dr <= 0.0:
-        return 0.0
-    s = 1.0 if dl > 0.0 else -1.0
-    a = abs(dl)
-    b = abs(dr)
-    m = 0.5 * (a + b)
-    if 2.0 * a < m:
-        m = 2.0 * a
-    if 2.0 * b < m:
-        m = 2.0 * b
-    return s * m
-
-
-@numba.njit(cache=True)
-def _pile_rhs(u, face_v, h, D0, out):
-    """-(F_{i+1/2} - F_{i-1/2}) / h with zero flux at the walls.
-
-    Advective flux: upwind MUSCL with MC limiter (ghost cells hold 0: no material beyond
-    the walls); diffusive flux: central."""
-    n = u.shape[0]
-    prev = 0.0
-    for f in range(n - 1):  # interior face between cell f and f+1
-        vf = face_v[f]
-        if vf > 0.0:
-            ul = u[f - 1] if f >= 1 else 0.0
-            wf = u[f] + 0.5 * _mc_slope(u[f] - ul, u[f + 1] - u[f])
-            fa = vf * wf
-        elif vf < 0.0:
-            ur = u[f + 2] if f + 2 < n else 0.0
-            wf = u[f + 1] - 0.5 * _mc_slope(u[f + 1] - u[f], ur - u[f + 1])
-            fa = vf * wf
-        else:
-            fa = 0.0
-        flux = fa - D0 * (u[f + 1] - u[f]) / h
-        out[f] = -(flux - prev) / h
-        prev = flux
-    out[n - 1] = -(0.0 - prev) / h
-
-
-@numba.njit(cache=True)
-def _pile_integrate(w, face_v, xl, h, c, rho, D0, dt, nsteps):
-    """SSP-RK2 in depth from 0 to nsteps * dt; the exact step-averaged source enters
-    both stages (so the weight added per step is exact)."""
-    n = w.shape[0]
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    tmp = np.empty(n)
-    src = np.empty(n)
-    for s in range(nsteps):
-        _pile_source(xl, h, c, s * dt, (s + 1) * dt, rho, src)
-        _pile_rhs(w, face_v, h, D0, k1)
-        for i in range(n):
-            tmp[i] = w[i] + dt * (k1[i] + src[i])
-        _pile_rhs(tmp, face_v, h, D0, k2)
-        for i in range(n):
-            w[i] += 0.5 * dt * (k1[i] + k2[i]) + dt * src[i]
-    return w
 
 
 # -- noise ------------------------------------------------------------------------------------
@@ -279,12 +136,58 @@ def _draw_noise(gen, nsteps, n, n_modes, width, amp):
 
 
 # -- the continuum scalar model ---------------------------------------------------------------
+@dataclass(frozen=True)
+class LoadOptions:
+    """The point force whose response the response observables describe (one per compute,
+    so they share ``x0``: one left out takes the value another gives, else 0)."""
+
+    x0: float | None = param(None, doc="position of the point force, snapped to the "
+                                       "nearest cell centre (default 0)")
+
+    def __post_init__(self):
+        schema.check(self)
+
+
+@dataclass(frozen=True)
+class ResponseOptions(LoadOptions):
+    """Options of ``response_mean``: the load and its ``force``."""
+
+    force: float = param(1.0, low=0.0, doc="the point force")
+
+
+@dataclass(frozen=True)
+class WidthOptions(LoadOptions):
+    """Options of ``response_width`` and ``diffusion_renormalised``: the load, and the
+    depths the fit of D_R uses, ``t >= fit_start * depth`` (shared by the two, default
+    0)."""
+
+    fit_start: float | None = param(None, low=0.0, low_open=False,
+                                    doc="fit D_R over t >= fit_start * depth, a fraction "
+                                        "in [0, 1) (default 0)")
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.fit_start is not None and not self.fit_start < 1:
+            raise FieldError("fit_start", f"must be a fraction of depth in [0, 1), got "
+                                          f"{self.fit_start!r}")
+
+
+#: observable -> its options dataclass (None: it takes none); see ScalarContinuum.compute
+CONTINUUM_OPTIONS = {
+    "response_mean": ResponseOptions,
+    "response_width": WidthOptions,
+    "diffusion_renormalised": WidthOptions,
+    "weight_mean": None,
+}
+
+
+@dataclass(frozen=True)
 class ScalarContinuum:
     """Stochastic continuum scalar model, eq. (liudiff) of the notes, on a periodic grid.
 
-    ``d_t w + d_x(v w) = rho + D0 d_xx w``, ``t`` the depth.  Configure, then
-    :meth:`compute`; results in :attr:`variables`, :attr:`coords`, :attr:`attrs`
-    (name -> (dims, values, attrs), ready for :func:`glassgrain.output.make_dataset`).
+    ``d_t w + d_x(v w) = rho + D0 d_xx w``, ``t`` the depth.  The parameters, and
+    :meth:`compute`, which returns the observables of a run as a
+    :class:`~glassgrain.output.Result`.
 
     Parameters
     ----------
@@ -310,64 +213,97 @@ class ScalarContinuum:
     dx : float, > 0
         Cell size; ``width / dx`` must be an integer (to 1e-9).
     dt : float or None
-        Depth step (<= the stability bound ``0.5 dx^2 / (D0 + sigma^2 g_x(0))``); None
-        picks a quarter of that bound.  Rounded down so that the recorded depths fall on
-        steps.
+        Depth step asked for (<= the stability bound ``0.5 dx^2 / (D0 + sigma^2
+        g_x(0))``); None picks a quarter of that bound.  The step used, :attr:`step`, is
+        rounded down so that the recorded depths fall on steps.
     rho : float, >= 0
         Density (uniform source); the weight starts at 0 at the free surface.
     n_depths : int, > 0
         Number of recorded depths after ``t = 0``.
+
+    Raises
+    ------
+    FieldError
+        Naming the parameter.
     """
 
-    def __init__(self, D0=0.5, sigma=0.3, correlation_length=1.0, reading="stratonovich",
-                 width=64.0, depth=32.0, dx=0.25, dt=None, rho=1.0, n_depths=32):
-        self.D0 = _nonnegative("D0", D0)
-        self.sigma = _nonnegative("sigma", sigma)
-        self.correlation_length = _positive("correlation_length", correlation_length)
-        if reading not in READINGS:
-            raise ValueError(f"reading must be one of {READINGS}, got {reading!r}")
-        self.reading = reading
-        self.width = _positive("width", width)
-        self.depth = _positive("depth", depth)
-        self.dx = _positive("dx", dx)
-        self.rho = _nonnegative("rho", rho)
-        if isinstance(n_depths, bool) or not isinstance(n_depths, (int, np.integer)) \
-                or n_depths < 1:
-            raise ValueError(f"n_depths must be a positive integer, got {n_depths!r}")
-        self.n_depths = int(n_depths)
+    D0: float = param(0.5, low=0.0, low_open=False, doc="bare diffusion constant")
+    sigma: float = param(0.3, low=0.0, low_open=False,
+                         doc="noise amplitude: <v v'> = sigma^2 g_x(x - x') delta(t - t')")
+    correlation_length: float = param(1.0, low=0.0,
+                                      doc="l_x, > dx: the noise spectrum is flat for |k| < "
+                                          "pi / l_x")
+    reading: str = param("stratonovich", type="choice", choices=READINGS,
+                         doc="how v w is read (Stratonovich: Heun; Ito: Euler-Maruyama)")
+    width: float = param(64.0, low=0.0, doc="period of the box in x")
+    depth: float = param(32.0, low=0.0, doc="depth to integrate to")
+    dx: float = param(0.25, low=0.0, doc="cell size; width / dx an integer >= 4")
+    dt: float | None = param(None, low=0.0,
+                             doc="depth step asked for, <= the stability bound (default a "
+                                 "quarter of it); rounded down to fall on recorded depths")
+    rho: float = param(1.0, low=0.0, low_open=False, doc="density (uniform source)")
+    n_depths: int = param(32, type="integer", low=1,
+                          doc="number of recorded depths after t = 0")
+
+    def __post_init__(self):
+        schema.check(self)
         n = self.width / self.dx
         if abs(n - round(n)) > 1e-9 * n or round(n) < 4:
-            raise ValueError(f"dx must divide width into an integer number (>= 4) of cells, "
-                             f"got width / dx = {n}")
-        self.n_cells = int(round(n))
-        if self.correlation_length <= self.dx:
-            raise ValueError(f"correlation_length must be > dx = {self.dx} (the noise must "
-                             f"be resolved), got {correlation_length!r}")
-        self.n_modes = _band_modes(self.width, self.correlation_length)
-        if 2 * self.n_modes + 1 > self.n_cells:
-            raise ValueError(f"correlation_length must be > dx = {self.dx}, got "
-                             f"{correlation_length!r}")
-        self.g0 = float(band_correlation(0.0, self.width, self.correlation_length))
-        self.g_dx = float(band_correlation(self.dx, self.width, self.correlation_length))
-        if reading == "ito" and self.D0 < 0.5 * self.sigma ** 2 * self.g0 * (1 - 1e-12):
-            raise ValueError(f"D0 must be >= sigma^2 g_x(0) / 2 = "
-                             f"{0.5 * self.sigma ** 2 * self.g0:.6g} for reading='ito' "
-                             f"(otherwise the Ito equation is ill-posed), got {D0!r}")
-        bound = 0.5 * self.dx ** 2 / (self.D0 + self.sigma ** 2 * self.g0) \
+            raise FieldError("dx", f"must divide width into an integer number (>= 4) of "
+                                   f"cells, got width / dx = {n}")
+        if self.correlation_length <= self.dx or 2 * self.n_modes + 1 > self.n_cells:
+            raise FieldError("correlation_length", f"must be > dx = {self.dx} (the noise "
+                                                   f"must be resolved), got "
+                                                   f"{self.correlation_length!r}")
+        ito_min = 0.5 * self.sigma ** 2 * self.g0
+        if self.reading == "ito" and self.D0 < ito_min * (1 - 1e-12):
+            raise FieldError("D0", f"must be >= sigma^2 g_x(0) / 2 = {ito_min:.6g} for "
+                                   f"reading='ito' (otherwise the Ito equation is "
+                                   f"ill-posed), got {self.D0!r}")
+        bound = self.stability_bound
+        if self.dt is not None and self.dt > bound * (1 + 1e-12):
+            raise FieldError("dt", f"must be <= 0.5 dx^2 / (D0 + sigma^2 g_x(0)) = "
+                                   f"{bound:.6g} (stability), got {self.dt!r}")
+
+    # grid and steps -----------------------------------------------------------------------
+    @property
+    def n_cells(self):
+        """Cells of the periodic grid, width / dx."""
+        return int(round(self.width / self.dx))
+
+    @property
+    def n_modes(self):
+        """Noise modes k_m = 2 pi m / width, m >= 1, below the cut-off Lambda."""
+        return _band_modes(self.width, self.correlation_length)
+
+    @property
+    def g0(self):
+        """g_x(0) of the noise drawn on this box (-> 1 / l_x for an infinite box)."""
+        return float(band_correlation(0.0, self.width, self.correlation_length))
+
+    @property
+    def g_dx(self):
+        """g_x(dx): the correlation of neighbouring faces, which the Heun scheme sees."""
+        return float(band_correlation(self.dx, self.width, self.correlation_length))
+
+    @property
+    def stability_bound(self):
+        """Largest stable depth step, 0.5 dx^2 / (D0 + sigma^2 g_x(0))."""
+        return 0.5 * self.dx ** 2 / (self.D0 + self.sigma ** 2 * self.g0) \
             if self.D0 + self.sigma ** 2 > 0 else self.depth
-        if dt is None:
-            dt_req = 0.25 * bound
-        else:
-            dt_req = _positive("dt", dt)
-            if dt_req > bound * (1 + 1e-12):
-                raise ValueError(f"dt must be <= 0.5 dx^2 / (D0 + sigma^2 g_x(0)) = "
-                                 f"{bound:.6g} (stability), got {dt!r}")
+
+    @property
+    def steps_per_depth(self):
+        """Depth steps between two recorded depths."""
+        asked = 0.25 * self.stability_bound if self.dt is None else self.dt
         rec = self.depth / self.n_depths
-        self.steps_per_depth = max(1, int(math.ceil(rec / dt_req * (1 - 1e-12))))
-        self.dt = rec / self.steps_per_depth
-        self.variables = {}
-        self.coords = {}
-        self.attrs = {}
+        return max(1, int(math.ceil(rec / asked * (1 - 1e-12))))
+
+    @property
+    def step(self):
+        """The depth step used: ``dt`` (or a quarter of the stability bound), rounded down
+        so that the recorded depths fall on steps."""
+        return self.depth / self.n_depths / self.steps_per_depth
 
     # predictions ----------------------------------------------------------------------------
     @property
@@ -398,40 +334,18 @@ class ScalarContinuum:
         raise ValueError(f"kind must be continuum, scheme, infinite or notes, got {kind!r}")
 
     # compute ----------------------------------------------------------------------------------
-    def __repr__(self):
-        return (f"ScalarContinuum(D0={self.D0!r}, sigma={self.sigma!r}, "
-                f"correlation_length={self.correlation_length!r}, reading={self.reading!r}, "
-                f"width={self.width!r}, depth={self.depth!r}, dx={self.dx!r})")
+    def plan(self, observables):
+        """The observables request checked (see :meth:`compute`): a
+        :class:`~glassgrain.statics.requests.Plan` with the shared ``x0`` and
+        ``fit_start``.
 
-    def parse_observables(self, observables):
-        """Check an observables request (names or name -> options) and return
-        (observables, x0, force, fit_start); ValueError names what is wrong."""
-        known = ("response_mean", "response_width", "diffusion_renormalised", "weight_mean")
-        if isinstance(observables, str):
-            observables = (observables,)
-        if not isinstance(observables, dict):
-            observables = {k: {} for k in observables}
-        for k, opts in observables.items():
-            if k not in known:
-                raise ValueError(f"observables: unknown observable {k!r}, allowed {known}")
-            if opts is None:
-                observables[k] = {}
-            elif not isinstance(opts, dict):
-                raise ValueError(f"observables: options of {k!r} must be a dict, got {opts!r}")
-        opts = {}
-        for k in ("response_mean", "response_width", "diffusion_renormalised"):
-            opts.update(observables.get(k, {}))
-        extra = set(opts) - {"x0", "force", "fit_start"}
-        if extra:
-            raise ValueError(f"observables: unknown options {sorted(extra)} (allowed x0, "
-                             f"force, fit_start)")
-        x0 = _finite("x0", opts.get("x0", 0.0))
-        force = _positive("force", opts.get("force", 1.0))
-        fit_start = _nonnegative("fit_start", opts.get("fit_start", 0.0))
-        if fit_start >= 1:
-            raise ValueError(f"fit_start must be a fraction of depth in [0, 1), got "
-                             f"{fit_start!r}")
-        return dict(observables), x0, force, fit_start
+        Raises
+        ------
+        FieldError
+            Naming ``observables.<name>.<option>``.
+        """
+        return requests.plan(observables, CONTINUUM_OPTIONS, self,
+                             shared={"x0": 0.0, "fit_start": 0.0})
 
     def compute(self, samples, rng=None, observables=("response_mean", "response_width",
                                                         "weight_mean"), progress=None):
@@ -442,23 +356,40 @@ class ScalarContinuum:
         samples : int, > 0 (>= 2 for standard errors)
         rng : None, int, SeedSequence or Generator
             Root of the run; sample s uses ``child_generator(root, s)``.
-        observables : dict name -> options (or an iterable of names)
-            "response_mean" {x0=0, force=1}: the averaged response ``force * <G(x,t|x0,0)>``;
-            "response_width" {fit_start=0}: variance of the averaged response (about x0,
-            wrapped to the box) with its standard error, and the fitted ``D_R`` (least
+        observables : names, dict name -> options dict, or SaveAt
+            "response_mean" {x0=0, force=1}: the averaged response
+            ``force * <G(x,t|x0,0)>``;
+            "response_width" {x0=0, fit_start=0}: variance of the averaged response (about
+            x0, wrapped to the box) with its standard error, and the fitted ``D_R`` (least
             squares slope of the width against depth over ``t >= fit_start * depth``,
             halved) as ``diffusion_renormalised`` with ``diffusion_renormalised_stderr``
             (delta method over samples: the depths' correlations are accounted for);
-            "diffusion_renormalised": the same scalars alone; "weight_mean": the mean weight
-            per unit width, ``rho * t`` (exactly, flux form).
+            "diffusion_renormalised" {x0=0, fit_start=0}: the same scalars alone;
+            "weight_mean": the mean weight per unit width, ``rho * t`` (exactly, flux
+            form). ``x0`` and ``fit_start`` are shared (conflicting values are an error).
         progress : callable(done, total) or None
+
+        Returns
+        -------
+        Result
+            ``variables``, ``coords`` and ``attrs`` (the parameters, the step used, the
+            scheme, the seed).
+
+        Raises
+        ------
+        FieldError
+            Naming ``samples``, ``observables`` or ``observables.<name>.<option>``.
         """
-        if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) \
-                or samples < 1:
-            raise ValueError(f"samples must be a positive integer, got {samples!r}")
-        obs, x0, force, fit_start = self.parse_observables(observables)
+        # the kernel, and numba with it, loads only when a run needs it
+        from .continuum_kernel import advance
+
+        samples = RunOptions(samples).samples
+        plan = self.plan(observables)
+        obs, x0, fit_start = plan.options, plan.shared["x0"], plan.shared["fit_start"]
+        force = obs["response_mean"].force if "response_mean" in obs else 1.0
         root = root_sequence(rng)
         n, h, L = self.n_cells, self.dx, self.width
+        dt, steps, n_modes = self.step, self.steps_per_depth, self.n_modes
         x = (np.arange(n) - n // 2) * h
         i0 = int(np.argmin(np.abs(((x - x0 + L / 2) % L) - L / 2)))
         x0g = float(x[i0])
@@ -469,7 +400,7 @@ class ScalarContinuum:
         wmean = np.zeros((samples, nrec))
         m1 = np.zeros((samples, nrec))
         m2 = np.zeros((samples, nrec))
-        amp = self.sigma * math.sqrt(self.dt)
+        amp = self.sigma * math.sqrt(dt)
         heun = self.reading == "stratonovich"
         k1, k2, tmp = np.empty(n), np.empty(n), np.empty(n)
         for s in range(samples):
@@ -480,8 +411,8 @@ class ScalarContinuum:
             g_sum[0] += g
             m1[s, 0] = m2[s, 0] = 0.0
             for j in range(1, nrec):
-                noise = _draw_noise(gen, self.steps_per_depth, n, self.n_modes, L, amp)
-                _advance(w, g, noise, self.dt, h, self.D0, self.rho, heun, k1, k2, tmp)
+                noise = _draw_noise(gen, steps, n, n_modes, L, amp)
+                advance(w, g, noise, dt, h, self.D0, self.rho, heun, k1, k2, tmp)
                 g_sum[j] += g
                 wmean[s, j] = w.sum() * h / L
                 m1[s, j] = (d * g).sum() * h
@@ -489,7 +420,7 @@ class ScalarContinuum:
             if progress is not None:
                 progress(s + 1, samples)
 
-        self.coords = {
+        coords = {
             "depth": (("depth",), depths, _attrs("depth below the free surface (t)")),
             "x": (("x",), x, _attrs("horizontal position (cell centre)")),
         }
@@ -528,10 +459,7 @@ class ScalarContinuum:
         if "weight_mean" in obs:
             v["weight_mean"] = (("depth",), wmean.mean(0), _attrs(
                 "mean weight per unit width (rho * depth)"))
-        self.variables = v
-        self.attrs = {
-            "title": "continuum scalar model (notes eq. liudiff)",
-            "source": "glassgrain.statics.continuum.ScalarContinuum",
+        attrs = {
             "seed_entropy": entropy_string(root),
             "reading": self.reading,
             "scheme": "finite-volume flux form; " + (
@@ -539,15 +467,10 @@ class ScalarContinuum:
             "noise": "Gaussian, white in depth, flat spectrum |k| < pi/correlation_length",
             "D0": self.D0, "sigma": self.sigma,
             "correlation_length": self.correlation_length, "width": self.width,
-            "depth": self.depth, "dx": self.dx, "dt": self.dt, "rho": self.rho,
-            "samples": int(samples), "g0": self.g0, "g_dx": self.g_dx,
+            "depth": self.depth, "dx": self.dx, "dt": dt, "rho": self.rho,
+            "n_depths": self.n_depths, "samples": samples, "g0": self.g0, "g_dx": self.g_dx,
         }
-        return self
-
-    def to_dataset(self):
-        """The results as an xarray.Dataset (glassgrain.output.make_dataset)."""
-        from glassgrain.output import make_dataset
-        return make_dataset(variables=self.variables, coords=self.coords, attrs=self.attrs)
+        return Result(v, coords, attrs)
 
 
 # -- the biased (arching) pile ------------------------------------------------------------------
@@ -581,6 +504,11 @@ def _pile_cell_average(xl, h, n, t, V0, c, rho):
     return out
 
 
+#: the pile's observables, none of which takes options; see ScalarPile.compute
+PILE_OPTIONS = {"profile": None, "profile_analytic": None, "total_weight": None}
+
+
+@dataclass(frozen=True)
 class ScalarPile:
     """Biased scalar model under a pile, eq. (epe): Edwards' arches and the central dip.
 
@@ -588,117 +516,141 @@ class ScalarPile:
     (``w = 0``) to the base ``t = height``, with the source ``rho`` where there is material,
     ``|x| <= c t``.  For D0 > 0 the same equation holds on the whole line (zero flux at
     walls far outside the pile), i.e. the notes' "smoothed" solution; weight that diffuses
-    past the free surface stays counted.
+    past the free surface stays counted.  The parameters, and :meth:`compute`, which
+    returns the profile at the base as a :class:`~glassgrain.output.Result`.
 
     Parameters
     ----------
     V0 : float, 0 <= V0 < c
-        Mean "velocity" ``<v> = V0 sign(x)`` (the texture of the pile).
+        Mean "velocity" ``<v> = V0 sign(x)`` (the texture of the pile); default 0.5.
     c : float, > 0
-        ``1 / tan(phi)``: the pile's slope is ``1/c``, its half-width at depth t is ``c t``.
+        ``1 / tan(phi)``: the pile's slope is ``1/c``, its half-width at depth t is
+        ``c t``; default 1 (a 45 degree pile).
     D0 : float, >= 0
     height : float, > 0
         Depth of the base below the apex.
     rho : float, > 0
     dx : float, > 0
     half_width : float or None
-        Half-width X of the grid; None: ``c height`` plus ``10 sqrt(D0 height)`` plus two
-        cells.  Rounded up to whole cells.
+        Half-width X of the grid asked for, >= ``c height``; None: ``c height`` plus
+        ``10 sqrt(D0 height)`` plus two cells.  The grid's, :attr:`grid_half_width`, is
+        rounded up to whole cells.
     cfl : float in (0, 1]
-        ``dt = cfl / (V0 / dx + 2 D0 / dx^2)``, rounded down to divide ``height``.
+        ``dt = cfl / (V0 / dx + 2 D0 / dx^2)``, rounded down to divide ``height``
+        (:attr:`step`).
+
+    Raises
+    ------
+    FieldError
+        Naming the parameter.
     """
 
-    def __init__(self, V0, c, D0=0.0, height=10.0, rho=1.0, dx=0.1, half_width=None,
-                 cfl=0.5):
-        self.c = _positive("c", c)
-        self.V0 = _nonnegative("V0", V0)
+    V0: float = param(0.5, low=0.0, low_open=False,
+                      doc="mean velocity <v> = V0 sign(x) (the pile's texture), < c")
+    c: float = param(1.0, low=0.0, doc="1 / tan(phi): slope 1/c, half-width c t at depth t")
+    D0: float = param(0.0, low=0.0, low_open=False, doc="bare diffusion constant")
+    height: float = param(10.0, low=0.0, doc="depth of the base below the apex")
+    rho: float = param(1.0, low=0.0, doc="density")
+    dx: float = param(0.1, low=0.0, doc="cell size")
+    half_width: float | None = param(None, low=0.0,
+                                     doc="half-width of the grid, >= c height (default c "
+                                         "height + 10 sqrt(D0 height) + 2 dx)")
+    cfl: float = param(0.5, low=0.0, high=1.0,
+                       doc="depth step = cfl / (V0 / dx + 2 D0 / dx^2), rounded down")
+
+    def __post_init__(self):
+        schema.check(self)
         if self.V0 >= self.c:
-            raise ValueError(f"V0 must be < c = {self.c} (otherwise weight leaves the pile "
-                             f"through its free surface), got {V0!r}")
-        self.D0 = _nonnegative("D0", D0)
-        self.height = _positive("height", height)
-        self.rho = _positive("rho", rho)
-        self.dx = _positive("dx", dx)
-        self.cfl = _positive("cfl", cfl)
-        if self.cfl > 1:
-            raise ValueError(f"cfl must be <= 1, got {cfl!r}")
-        need = self.c * self.height + 10.0 * math.sqrt(self.D0 * self.height) + 2 * self.dx
-        if half_width is None:
-            hw = need
-        else:
-            hw = _positive("half_width", half_width)
-            if hw < self.c * self.height:
-                raise ValueError(f"half_width must be >= c * height = "
-                                 f"{self.c * self.height}, got {half_width!r}")
-        self.n_half = int(math.ceil(hw / self.dx * (1 - 1e-12)))
-        self.half_width = self.n_half * self.dx
+            raise FieldError("V0", f"must be < c = {self.c} (otherwise weight leaves the "
+                                   f"pile through its free surface), got {self.V0!r}")
+        if self.half_width is not None and self.half_width < self.c * self.height:
+            raise FieldError("half_width", f"must be >= c * height = {self.c * self.height}"
+                                           f", got {self.half_width!r}")
+
+    # grid and steps -----------------------------------------------------------------------
+    @property
+    def n_half(self):
+        """Cells on each side of the axis."""
+        hw = self.half_width if self.half_width is not None else (
+            self.c * self.height + 10.0 * math.sqrt(self.D0 * self.height) + 2 * self.dx)
+        return int(math.ceil(hw / self.dx * (1 - 1e-12)))
+
+    @property
+    def grid_half_width(self):
+        """Half-width of the grid: ``half_width`` rounded up to whole cells."""
+        return self.n_half * self.dx
+
+    @property
+    def nsteps(self):
+        """Depth steps from the apex to the base."""
         rate = self.V0 / self.dx + 2.0 * self.D0 / self.dx ** 2
         dt = self.cfl / rate if rate > 0 else self.height
-        self.nsteps = max(1, int(math.ceil(self.height / dt * (1 - 1e-12))))
-        self.dt = self.height / self.nsteps
-        self.variables = {}
-        self.coords = {}
-        self.attrs = {}
+        return max(1, int(math.ceil(self.height / dt * (1 - 1e-12))))
 
-    def __repr__(self):
-        return (f"ScalarPile(V0={self.V0!r}, c={self.c!r}, D0={self.D0!r}, "
-                f"height={self.height!r}, rho={self.rho!r}, dx={self.dx!r})")
+    @property
+    def step(self):
+        """The depth step used: height / nsteps."""
+        return self.height / self.nsteps
 
     @property
     def pile_weight(self):
         """Weight of the pile above the base: rho * c * height^2 (g = 1)."""
         return self.rho * self.c * self.height ** 2
 
-    def parse_observables(self, observables):
-        """Check a request (names, or name -> options with no options); return the names."""
-        if isinstance(observables, str):
-            observables = (observables,)
-        known = ("profile", "profile_analytic", "total_weight")
-        for k in observables:
-            if k not in known:
-                raise ValueError(f"observables: unknown observable {k!r}, allowed {known}")
-            if isinstance(observables, dict) and observables[k]:
-                raise ValueError(f"observables: {k!r} takes no options, got "
-                                 f"{sorted(observables[k])}")
-        return tuple(observables)
+    # compute ----------------------------------------------------------------------------------
+    def plan(self, observables):
+        """The observables request checked (see :meth:`compute`).
+
+        Raises
+        ------
+        FieldError
+            Naming ``observables`` or ``observables.<name>``.
+        """
+        return requests.plan(observables, PILE_OPTIONS, self)
 
     def compute(self, observables=("profile",)):
-        """Observables: "profile" (w at the base, cell averages), "profile_analytic"
-        (eq. (eps) cell averages, the D0 = 0 solution), "total_weight" (sum of w dx)."""
-        observables = self.parse_observables(observables)
+        """Integrate to the base (deterministic).
+
+        Parameters
+        ----------
+        observables : names, dict name -> None, or SaveAt
+            "profile" (w at the base, cell averages), "profile_analytic" (eq. (eps) cell
+            averages, the D0 = 0 solution), "total_weight" (sum of w dx).
+
+        Returns
+        -------
+        Result
+            ``variables``, ``coords`` and ``attrs`` (the parameters, the grid and step
+            used, the scheme).
+        """
+        # the kernel, and numba with it, loads only when a run needs it
+        from .continuum_kernel import pile_integrate
+
+        obs = self.plan(observables).options
         n = 2 * self.n_half
         h = self.dx
-        xl = -self.half_width
+        xl = -self.grid_half_width
         x = xl + h * (np.arange(n) + 0.5)
         faces = xl + h * np.arange(1, n)  # interior faces; one of them is x = 0
         face_v = self.V0 * np.sign(np.where(np.abs(faces) < 0.5 * h, 0.0, faces))
-        w = _pile_integrate(np.zeros(n), face_v, xl, h, self.c, self.rho, self.D0,
-                            self.dt, self.nsteps)
-        self.coords = {"x": (("x",), x, _attrs("horizontal position from the pile axis"))}
+        w = pile_integrate(np.zeros(n), face_v, xl, h, self.c, self.rho, self.D0,
+                           self.step, self.nsteps)
+        coords = {"x": (("x",), x, _attrs("horizontal position from the pile axis"))}
         v = {}
-        if "profile" in observables:
+        if "profile" in obs:
             v["profile"] = (("x",), w, _attrs("vertical weight at the base of the pile"))
-        if "profile_analytic" in observables:
+        if "profile_analytic" in obs:
             v["profile_analytic"] = (("x",), _pile_cell_average(
                 xl, h, n, self.height, self.V0, self.c, self.rho), _attrs(
                 "D0 = 0 weight at the base, notes eq. (eps), cell averages"))
-        if "total_weight" in observables:
+        if "total_weight" in obs:
             v["total_weight"] = ((), float(w.sum() * h), _attrs(
                 "total weight at the base", pile_weight=self.pile_weight))
-        self.variables = v
-        self.attrs = {
-            "title": "biased scalar model under a pile (notes eq. epe)",
-            "source": "glassgrain.statics.continuum.ScalarPile",
+        attrs = {
             "scheme": "finite volume, MUSCL-MC upwind, central diffusion, SSP-RK2, "
                       "exact source",
             "V0": self.V0, "c": self.c, "D0": self.D0, "height": self.height,
-            "rho": self.rho, "dx": self.dx, "dt": self.dt,
+            "rho": self.rho, "dx": self.dx, "dt": self.step, "cfl": self.cfl,
+            "half_width": -xl,
         }
-        self.profile = w
-        self.x = x
-        return self
-
-    def to_dataset(self):
-        """The results as an xarray.Dataset (glassgrain.output.make_dataset)."""
-        from glassgrain.output import make_dataset
-        return make_dataset(variables=self.variables, coords=self.coords, attrs=self.attrs)
+        return Result(v, coords, attrs)

@@ -457,7 +457,8 @@ class DepthsOptions:
     def resolve(self, model):
         for i, d in enumerate(self.depths):
             if d > model.depth:
-                raise FieldError(f"depths[{i}]", f"must be <= depth = {model.depth}, got {d}")
+                raise FieldError(f"depths[{i}]",
+                                 f"must be <= depth = {model.depth}, got {d}")
         return self
 
 
@@ -488,7 +489,8 @@ class PdfOptions(DepthsOptions):
 
     def resolve(self, model):
         if self.stride > model.width:
-            raise FieldError("stride", f"must be <= width = {model.width}, got {self.stride}")
+            raise FieldError("stride",
+                             f"must be <= width = {model.width}, got {self.stride}")
         return super().resolve(model)
 
 
@@ -509,7 +511,8 @@ class OverloadOptions:
     ``force`` on the grain at column ``x0`` (x0, x0 in 2+1) of row ``depth0``."""
 
     x0: int | None = param(None, type="integer", low=0,
-                           doc="column of the overloaded grain, < width (default width // 2)")
+                           doc="column of the overloaded grain, < width (default "
+                               "width // 2)")
     depth0: int | None = param(None, type="integer", low=0,
                                doc="row of the overloaded grain, < depth (default 0: the "
                                    "surface, spread by one random step before row 1)")
@@ -522,7 +525,8 @@ class OverloadOptions:
         if self.x0 is not None and self.x0 >= model.width:
             raise FieldError("x0", f"must be < width = {model.width}, got {self.x0}")
         if self.depth0 is not None and self.depth0 >= model.depth:
-            raise FieldError("depth0", f"must be < depth = {model.depth}, got {self.depth0}")
+            raise FieldError("depth0",
+                             f"must be < depth = {model.depth}, got {self.depth0}")
         return self
 
 
@@ -908,6 +912,7 @@ class QModel:
         law_params = " ".join(f"{k}={v!r}" for k, v in self.law.params().items())
         attrs = {"dimension": self.dimension, "neighbours": self.neighbours,
                  "law": self.law.TAG, "law_params": law_params, "w0": self.w0, "width": W,
-                 "depth": H, "samples": samples, "seed_entropy": rng_mod.entropy_string(root),
-                 "block_rows": nb, **self.reference_law()}
+                 "depth": H, "samples": samples,
+                 "seed_entropy": rng_mod.entropy_string(root), "block_rows": nb,
+                 **self.reference_law()}
         return Result(V, C, attrs)
