@@ -509,13 +509,13 @@ def staircase_orders(ns, *, accuracy=WP_STAIR_ACCURACY, runs=None):
 
 
 def _loglog_png(path, series, xlabel, ylabel, title):
-    """Write a log-log figure of ``series`` = [(x, y, label), ...] to ``path`` (Agg canvas,
-    no pyplot state, so the bench never changes the caller's backend)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    """Write a log-log figure of ``series`` = [(x, y, label), ...] to ``path`` (no pyplot
+    state, so the bench never changes the caller's backend; the one atomic writer)."""
     from matplotlib.figure import Figure
 
+    from .plot import save
+
     fig = Figure(figsize=(6.0, 4.5))
-    FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     for x, y, label in series:
         ax.loglog(x, y, "o-", label=label)
@@ -525,8 +525,7 @@ def _loglog_png(path, series, xlabel, ylabel, title):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    return path
+    return save(fig, path, dpi=110, overwrite=True)
 
 
 def print_work_precision(quick, out_dir="."):

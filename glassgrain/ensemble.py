@@ -655,9 +655,9 @@ def combine(p, results, reused=0):
 def _sweep_coords(p):
     out = {}
     for key, dim, vals in zip(p.keys, p.dims, p.values):
-        if all(isinstance(v, int) and not isinstance(v, bool) for v in vals):
+        if all(schema.is_integer(v) for v in vals):
             arr = np.array(vals, dtype=np.int64)
-        elif all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+        elif all(schema.is_number(v) for v in vals):
             arr = np.array(vals, dtype=float)
         elif all(isinstance(v, str) for v in vals):
             arr = np.array(vals, dtype=object)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .schema import is_integer
+
 
 def root_sequence(rng=None):
     """The root SeedSequence of a run.
@@ -26,7 +28,7 @@ def root_sequence(rng=None):
     if isinstance(rng, np.random.Generator):
         return np.random.SeedSequence(int(rng.integers(0, 2**63)) << 64
                                       | int(rng.integers(0, 2**63)))
-    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool) and rng >= 0:
+    if is_integer(rng) and rng >= 0:
         return np.random.SeedSequence(int(rng))
     raise TypeError(f"rng must be None, a non-negative int, a SeedSequence or a Generator, "
                     f"got {rng!r}")

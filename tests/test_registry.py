@@ -98,6 +98,98 @@ def test_bad_parameter_in_a_scene_names_its_path(spec):
     pytest.skip(f"{spec.kind}: no bounded number parameter")
 
 
+# -- parameter variants with a physics interface -------------------------------------------
+
+def _families():
+    """Every parameter variant that is a trap family (prior sampler, barrier map)."""
+    return [cls for s in SPECS for cls in s.variants() if hasattr(cls, "sample_prior")]
+
+
+def _laws():
+    """Every transmission law reachable from a model's parameters (tagged unions)."""
+    out = []
+    for s in SPECS:
+        for cls in s.variants():
+            for _, p in schema.params_of(cls):
+                out.extend(m for m in p.union if hasattr(m, "sample") and m not in out)
+    return out
+
+
+def _bonferroni_z(p_total, m):
+    from scipy import stats
+    return stats.norm.isf(0.5 * p_total / m)
+
+
+@pytest.mark.parametrize("cls", _families(), ids=lambda c: c.TAG)
+def test_family_prior_sampler_against_its_tail(cls):
+    family = cls()
+    rng = np.random.default_rng(11)
+    n = 40_000
+    x, b = family.sample_prior(rng, n)
+    np.testing.assert_allclose(family.barrier(x), b, rtol=1e-12)
+    np.testing.assert_allclose(family.state_of_barrier(b), x, rtol=1e-12)
+    # thresholds from an independent draw, so the test sample's counts are binomial
+    _, b_ref = family.sample_prior(np.random.default_rng(12), 2_000)
+    cuts = np.quantile(b_ref, [0.1, 0.3, 0.5, 0.7, 0.9])
+    p = family.prior_tail(cuts)
+    frac = np.array([(b > c).mean() for c in cuts])
+    z = (frac - p) / np.sqrt(p * (1 - p) / n)
+    # and the conditional mean of x above each cut, against tail_mean_state
+    zm = []
+    for c in cuts:
+        above = x[b > c]
+        zm.append((above.mean() - family.tail_mean_state(c)) /
+                  (above.std(ddof=1) / np.sqrt(above.size)))
+    limit = _bonferroni_z(1e-3, 2 * cuts.size)
+    assert np.max(np.abs(z)) < limit, z
+    assert np.max(np.abs(zm)) < limit, zm
+
+
+@pytest.mark.parametrize("cls", _families(), ids=lambda c: c.TAG)
+def test_family_equilibrium_mean_against_sampling(cls):
+    family = cls()
+    rng = np.random.default_rng(13)
+    drive = 2.0 * family.typical_barrier() if family.has_equilibrium else 1.0
+    mean = family.equilibrium_mean_state(drive)
+    if not family.has_equilibrium:
+        assert mean is None
+        with pytest.raises(ValueError):
+            family.sample_equilibrium(rng, 10, drive)
+        return
+    x, b = family.sample_equilibrium(rng, 40_000, drive)
+    np.testing.assert_allclose(family.barrier(x), b, rtol=1e-12)
+    z = (x.mean() - mean) / (x.std(ddof=1) / np.sqrt(x.size))
+    assert abs(z) < _bonferroni_z(1e-3, 1), z
+
+
+@pytest.mark.parametrize("cls", _laws(), ids=lambda c: c.TAG)
+def test_law_marginal_against_its_sampler(cls):
+    """The marginal density of q_1 that a law states, against its own sampler (chi-square
+    over 20 bins, p > 1e-3); a law of atoms instead has fractions 0 or 1 with mean 1/N."""
+    from scipy import integrate, stats
+    law = cls()
+    rng = np.random.default_rng(17)
+    n = 40_000
+    q = law.sample(rng, n, 2)
+    np.testing.assert_allclose(q.sum(axis=1), 1.0, rtol=1e-12)
+    assert (q >= 0).all()
+    try:
+        law.density(0.5, 2)
+    except ValueError:
+        atoms = np.unique(q)
+        assert set(atoms) <= {0.0, 1.0}
+        z = (q[:, 0].mean() - 0.5) / np.sqrt(0.25 / n)
+        assert abs(z) < _bonferroni_z(1e-3, 1)
+        return
+    edges = np.linspace(0.0, 1.0, 21)
+    mass = np.array([integrate.quad(lambda v: float(law.density(v, 2)), a, b)[0]
+                     for a, b in zip(edges[:-1], edges[1:])])
+    np.testing.assert_allclose(mass.sum(), 1.0, rtol=1e-6)
+    counts, _ = np.histogram(q[:, 0], edges)
+    chi2 = float(np.sum((counts - n * mass) ** 2 / (n * mass)))
+    assert stats.chi2.sf(chi2, edges.size - 2) > 1e-3, chi2
+
+
 # -- example scenes and engines --------------------------------------------------------------
 
 def _engine_cases():
@@ -131,7 +223,7 @@ def _observable_cases():
 
 @pytest.mark.parametrize("spec, name", _observable_cases(),
                          ids=[f"{s.kind}-{n}" for s, n in _observable_cases()])
-def test_each_observable_alone(spec, name):
+def test_each_observable_alone(tmp_path, spec, name):
     base = loads_scene(spec.example, "x.toml")
     obs = spec.observables(base.model)[name]
     assert obs.doc.strip()
@@ -142,8 +234,11 @@ def test_each_observable_alone(spec, name):
     ds = glassgrain.run(scene)
     made = [v for v in ds.data_vars if v == name or v.startswith(name + "_")]
     assert made, f"{name}: no variable in {sorted(ds.data_vars)}"
+    back = xr.load_dataset(glassgrain.write_netcdf(ds, tmp_path / "one.nc"))
     for v in made:
         assert ds[v].attrs.get("long_name"), v
+        np.testing.assert_array_equal(back[v].values, ds[v].values, err_msg=v)
+        assert back[v].dims == ds[v].dims
 
 
 def test_auto_picks_an_engine_for_fluctuations():
