@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 import time
 
 from . import __version__
@@ -56,6 +58,12 @@ def _overrides(pairs, parser):
     return out
 
 
+def _given(value, default):
+    """An option's value, or the default when it was not given (an empty value given is
+    kept, and refused as a file name)."""
+    return default if value is None else value
+
+
 def _cmd_check(args, parser):
     scene = load_scene(args.scene, _overrides(args.set, parser))
     from .engine import choose_engine
@@ -77,7 +85,8 @@ def _cmd_run(args, parser):
                 "subsystems": args.subsystems, "seed": args.seed}
     scene = scene.with_overrides({f"run.{k}": v for k, v in run_over.items()
                                   if v is not None})
-    path = check_destination(args.output or scene.output_path, args.overwrite)
+    path = check_destination(_given(args.output, scene.output_path), args.overwrite,
+                             inputs=(args.scene,))
     engine, reason = choose_engine(scene)
     print(f"glassgrain: {scene.name}: engine {engine} ({reason})", file=sys.stderr)
     bar = _Progress(sys.stderr)
@@ -93,7 +102,7 @@ def _cmd_run(args, parser):
         ds = run(scene, progress=bar, checkpoint=checkpoint)
     finally:
         bar.close()
-    write_netcdf(ds, path, overwrite=args.overwrite)
+    write_netcdf(ds, path, overwrite=args.overwrite, inputs=(args.scene,))
     if checkpoint:
         clear_checkpoint(scene, checkpoint)
     print(f"glassgrain: wrote {path} ({time.perf_counter() - start:.2f} s)",
@@ -105,8 +114,8 @@ def _cmd_fit(args, parser):
     from . import fits
     from .errors import FitError
     path = args.file
-    if args.output:
-        check_destination(args.output, args.overwrite)
+    if args.output is not None:
+        check_destination(args.output, args.overwrite, inputs=(path,))
     try:
         if path.lower().endswith(".csv"):
             results = fits.fit_csv(path, args.law)
@@ -123,16 +132,17 @@ def _cmd_fit(args, parser):
         message = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
         raise FitError(path, "", message.strip("'\"")) from None
     print(fits.format_table(results))
-    if args.output:
-        fits.write_json(results, args.output, overwrite=args.overwrite)
+    if args.output is not None:
+        fits.write_json(results, args.output, overwrite=args.overwrite, inputs=(path,))
         print(f"glassgrain: wrote {args.output}", file=sys.stderr)
     return 0
 
 
 def _cmd_plot(args, parser):
     from . import plot
-    out = check_destination(args.output or os.path.splitext(args.files[0])[0] + ".png",
-                            args.overwrite)
+    out = check_destination(
+        _given(args.output, os.path.splitext(args.files[0])[0] + ".png"), args.overwrite,
+        inputs=args.files)
     plot.main(args.files, out, args.kind, overwrite=args.overwrite)
     print(f"glassgrain: wrote {out}", file=sys.stderr)
     return 0
@@ -142,7 +152,8 @@ def _cmd_sweep(args, parser):
     from . import ensemble
     params = ensemble.parse_params(args.param)
     scene = load_scene(args.scene, _overrides(args.set, parser))
-    path = args.output or ensemble.default_output(scene)
+    path = check_destination(_given(args.output, ensemble.default_output(scene)),
+                             args.overwrite, inputs=(args.scene,))
     n = 1
     for values in params.values():
         n *= len(values)
@@ -248,9 +259,21 @@ def build_parser():
     return p
 
 
+class Terminated(BaseException):
+    """SIGTERM (what batch schedulers and ``timeout`` send), raised where the program is,
+    so that the atomic writer and the checkpoint stores clean up as for Ctrl-C."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         return args.func(args, parser)
     except UserError as e:
@@ -259,6 +282,12 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("glassgrain: interrupted; no output written", file=sys.stderr)
         return 130
+    except Terminated:
+        print("glassgrain: terminated; no output written", file=sys.stderr)
+        return 128 + signal.SIGTERM
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,9 @@ engine (imported only now) and adds the provenance. The scene is never modified.
 
 from __future__ import annotations
 
-from . import output, registry, rng as rng_mod
+import tomllib
+
+from . import output, registry, rng as rng_mod, schema
 from .checkpoint import CheckpointStore
 from .errors import SceneError, UserError
 from .protocol import TriggerError
@@ -40,6 +42,21 @@ def choose_engine(scene):
     except ValueError as e:
         where = "run.observables" if scene.run.engine == "auto" else "run.engine"
         raise SceneError(scene.source, where, str(e)) from None
+
+
+def unused_options(scene, engine):
+    """Warnings for the ``[run]`` options the scene sets that the chosen engine does not
+    use (``replicas`` on a deterministic engine, say), so that none is ignored silently."""
+    given = tomllib.loads(scene.text).get("run", {})
+    options = scene.run.options
+    if options is None:
+        return []
+    out = []
+    for f, p in schema.params_of(options):
+        if p.used_by and engine not in p.used_by and f.name in given:
+            out.append(f"run.{f.name} = {given[f.name]!r} is not used by the {engine} "
+                       f"engine (only by {', '.join(p.used_by)})")
+    return out
 
 
 def run_identity(scene):
@@ -86,8 +103,16 @@ def run(scene, *, overrides=None, progress=None, rng=None, checkpoint=None,
                                            checkpoint=store)
     except TriggerError as e:
         raise SceneError(scene.source, "", str(e)) from None
-    return output.dataset(result, output.provenance(scene, name, reason, root,
-                                                    engine.random))
+    recorded = scene
+    if engine.random and requested is None and not root.spawn_key:
+        # fresh entropy was drawn: the stored scene carries it, so rerunning the stored
+        # scene reproduces the file
+        recorded = scene.with_overrides({"run.seed": int(root.entropy)})
+    attrs = output.provenance(recorded, name, reason, root, engine.random)
+    warnings = [*unused_options(scene, name), *result.attrs.get("warnings", ())]
+    if warnings:
+        attrs["warnings"] = "; ".join(warnings)
+    return output.dataset(result, attrs)
 
 
 def clear_checkpoint(scene, folder):

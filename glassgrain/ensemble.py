@@ -465,7 +465,8 @@ def sweep(scene, params, *, executor=None, overrides=None, engine=None, replicas
     p = plan(scene, params, overrides=overrides, rng=rng, engine=engine, replicas=replicas,
              subsystems=subsystems, seed=seed)
     if output_path is not None:
-        output_path = output.check_destination(output_path, overwrite)
+        output_path = output.check_destination(output_path, overwrite,
+                                               inputs=(p.base.source,))
     if checkpoint is True:
         if output_path is None:
             raise TypeError("checkpoint=True needs output_path; give the folder instead")
@@ -495,7 +496,7 @@ def sweep(scene, params, *, executor=None, overrides=None, engine=None, replicas
         results = [_load_task(p, store, i) for i in range(len(p))]
     ds = combine(p, results, reused=len(done))
     if output_path is not None:
-        output.write_netcdf(ds, output_path, overwrite=overwrite)
+        output.write_netcdf(ds, output_path, overwrite=overwrite, inputs=(p.base.source,))
         if store is not None:
             store.clear()
     return ds

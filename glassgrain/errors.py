@@ -8,16 +8,27 @@ a bug still shows its traceback.
 
 from __future__ import annotations
 
+import unicodedata
+
+
+def visible(text):
+    """``text`` with invisible characters (controls, zero-width and other format
+    characters, a byte-order mark) written as escapes, so that a key that only looks
+    right can be told from the one it imitates."""
+    return "".join(ch if ch == " " or unicodedata.category(ch)[0] not in "CZ"
+                   else ch.encode("unicode_escape").decode("ascii") for ch in str(text))
+
 
 class UserError(ValueError):
     """An input that cannot be used: ``source`` (a file, or "" for the command line),
-    ``path`` (a field path such as ``protocol[1].T``, or "") and what is wrong."""
+    ``path`` (a field path such as ``protocol[1].T``, or "") and what is wrong; printed on
+    one line, with invisible characters of the path escaped."""
 
     def __init__(self, source="", path="", message=""):
         self.source, self.path, self.message = str(source or ""), str(path or ""), message
-        where = f"{self.source}: " if self.source else ""
-        super().__init__(f"{where}{self.path}: {message}" if self.path
-                         else f"{where}{message}")
+        where = f"{visible(self.source)}: " if self.source else ""
+        text = f"{where}{visible(self.path)}: {message}" if self.path else f"{where}{message}"
+        super().__init__(" ".join(text.split("\n")))
 
 
 class SceneError(UserError):

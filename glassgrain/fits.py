@@ -651,7 +651,7 @@ def _jsonable(x):
     return x
 
 
-def write_json(results, path, overwrite=False):
+def write_json(results, path, overwrite=False, inputs=()):
     """Write results as strict JSON (nan and inf become null), atomically
     (:func:`glassgrain.output.write_atomic`; an existing file only with ``overwrite``).
 
@@ -669,4 +669,4 @@ def write_json(results, path, overwrite=False):
         doc[row["law"]].update(aic_rank=rank, delta_aic=row["delta_aic"],
                                akaike_weight=row["weight"])
     text = json.dumps(_jsonable(doc), indent=2, allow_nan=False)
-    write_atomic(path, text.encode(), overwrite=overwrite)
+    write_atomic(path, text.encode(), overwrite=overwrite, inputs=inputs)

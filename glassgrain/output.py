@@ -15,7 +15,10 @@ existing file is replaced only when asked, and something that is not a regular f
 from __future__ import annotations
 
 import datetime
+import functools
 import os
+import shlex
+import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass, field
@@ -65,8 +68,28 @@ def clean_attr(v):
     return str(v)
 
 
+@functools.lru_cache(maxsize=1)
+def source_revision():
+    """The git commit of a development install (the package inside a git work tree),
+    with ``+dirty`` when it has uncommitted changes; "" for an installed release."""
+    top = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if not os.path.exists(os.path.join(top, ".git")):
+        return ""
+    try:
+        head = subprocess.run(["git", "-C", top, "rev-parse", "HEAD"], capture_output=True,
+                              text=True, timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", top, "status", "--porcelain",
+                                "--untracked-files=no"], capture_output=True, text=True,
+                               timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return head + ("+dirty" if dirty else "")
+
+
 def provenance(scene, engine, reason, root, random):
-    """The global attributes every run carries (one function for every model)."""
+    """The global attributes every run carries (one function for every model): the scene
+    as validated text, the seed (entropy and spawn key, as strings: they exceed 64 bits),
+    the engine and why, package versions, the command line and the source revision."""
     return {
         "title": scene.title,
         "source": f"glassgrain {engine} engine, {scene.kind} model",
@@ -78,6 +101,8 @@ def provenance(scene, engine, reason, root, random):
         "seed_entropy": str(root.entropy) if random else "none (deterministic)",
         "seed_spawn_key": " ".join(str(k) for k in root.spawn_key),
         "versions": versions(),
+        "command_line": " ".join(shlex.quote(a) for a in sys.argv),
+        "source_revision": source_revision(),
     }
 
 
@@ -113,13 +138,18 @@ def _umask():
     return mask
 
 
-def check_destination(path, overwrite=False):
+def check_destination(path, overwrite=False, inputs=()):
     """Refuse, before any work, a destination that cannot or must not be written: an
-    existing file without ``overwrite``, something that is not a regular file, a folder
-    that does not exist. Returns the path as a string."""
+    empty name or a folder name, an existing file without ``overwrite``, something that is
+    not a regular file, one of the command's ``inputs`` (even with ``overwrite``), a
+    folder that does not exist or cannot be written. Returns the path as a string."""
     path = os.fspath(path)
-    if not path or path.endswith(os.sep):
+    if not path.strip() or path.endswith(os.sep) or os.path.isdir(path):
         raise OutputError(path, "", "is not a file name")
+    for given in inputs:
+        if _same_file(path, os.fspath(given)):
+            raise OutputError(path, "", "is an input of this command; write the output "
+                                        "elsewhere")
     if os.path.lexists(path):
         if not os.path.isfile(path):
             raise OutputError(path, "", "exists and is not a regular file; choose another "
@@ -128,11 +158,21 @@ def check_destination(path, overwrite=False):
             raise OutputExistsError(path)
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
-        raise OutputError(path, "", f"cannot write: the folder {folder} does not exist")
+        what = "is not a folder" if os.path.exists(folder) else "does not exist"
+        raise OutputError(path, "", f"cannot write: {folder} {what}")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(path, "", f"cannot write: the folder {folder} is not writable")
     return path
 
 
-def write_atomic(path, write, overwrite=False):
+def _same_file(a, b):
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+def write_atomic(path, write, overwrite=False, inputs=()):
     """Write a file atomically.
 
     Parameters
@@ -142,6 +182,8 @@ def write_atomic(path, write, overwrite=False):
         The content, or a function that writes it to the path it is given.
     overwrite : bool
         Replace an existing regular file.
+    inputs : paths
+        The command's inputs, which are never written over.
 
     Raises
     ------
@@ -149,7 +191,7 @@ def write_atomic(path, write, overwrite=False):
         The destination is refused (see :func:`check_destination`) or the write failed
         (a full or read-only disk): one line naming the path; no partial file is left.
     """
-    path = check_destination(path, overwrite)
+    path = check_destination(path, overwrite, inputs)
     folder = os.path.dirname(os.path.abspath(path))
     base = os.path.basename(path)
     try:
@@ -181,6 +223,7 @@ def _remove(tmp):
         pass
 
 
-def write_netcdf(ds, path, overwrite=False):
+def write_netcdf(ds, path, overwrite=False, inputs=()):
     """Write ``ds`` to ``path`` atomically (see :func:`write_atomic`)."""
-    return write_atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4"), overwrite)
+    return write_atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4"), overwrite,
+                        inputs)

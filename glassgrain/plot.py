@@ -28,7 +28,7 @@ from matplotlib.figure import Figure
 
 from . import plotkit, registry
 from .errors import PlotError
-from .output import write_atomic
+from .output import check_destination, write_atomic
 
 GENERIC = registry.FigureSpec("generic", "glassgrain.plot:generic",
                               "each variable against time, replicas as a band")
@@ -89,7 +89,7 @@ def default_kind(data):
     return _default(_model(items), items)
 
 
-def save(fig, path, dpi=120, overwrite=False):
+def save(fig, path, dpi=120, overwrite=False, inputs=()):
     """Write ``fig`` as a PNG at ``path`` through :func:`glassgrain.output.write_atomic`
     (a reader never sees a half-written image; permissions follow the umask).
 
@@ -100,6 +100,8 @@ def save(fig, path, dpi=120, overwrite=False):
     dpi : int
     overwrite : bool
         Replace an existing regular file (else it is refused).
+    inputs : paths
+        Files the figure was made from, never written over.
 
     Returns
     -------
@@ -111,7 +113,7 @@ def save(fig, path, dpi=120, overwrite=False):
         The destination is refused or cannot be written; no partial file is left.
     """
     written = write_atomic(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi),
-                           overwrite)
+                           overwrite, inputs)
     return pathlib.Path(written)
 
 
@@ -140,9 +142,9 @@ def main(paths, output=None, kind=None, overwrite=False):
     paths = [pathlib.Path(p) for p in paths]
     if not paths:
         raise PlotError("", "", "glassgrain plot needs at least one netCDF file")
-    fig = figure(paths, kind=kind)
-    return save(fig, output if output else paths[0].with_suffix(".png"),
-                overwrite=overwrite)
+    out = output if output else paths[0].with_suffix(".png")
+    check_destination(out, overwrite, inputs=paths)        # before the work
+    return save(figure(paths, kind=kind), out, overwrite=overwrite, inputs=paths)
 
 
 # -- the generic figure --------------------------------------------------------------------

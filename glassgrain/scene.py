@@ -12,6 +12,7 @@ allowed.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 
@@ -117,10 +118,14 @@ def load_scene(path, overrides=None):
 
 
 def loads_scene(text, source="<string>", overrides=None):
+    """Validate scene text (a UTF-8 byte-order mark is accepted)."""
     try:
-        table = tomllib.loads(text)
+        table = tomllib.loads(text.removeprefix("\ufeff"))
     except tomllib.TOMLDecodeError as e:
         raise SceneError(source, "", f"not valid TOML: {e}") from None
+    except RecursionError:
+        raise SceneError(source, "", "not a scene: arrays or tables nested too deeply") \
+            from None
     for key, value in (overrides or {}).items():
         set_dotted(table, key, value, source)
     return from_table(table, source)
@@ -138,15 +143,17 @@ def set_dotted(table, key, value, source=""):
     """Set ``a.b[2].c`` in a nested table, creating tables where missing."""
     parts = []
     for piece in key.split("."):
-        name, _, rest = piece.partition("[")
+        # a name, then indices in brackets; [0-9] only (isdigit() admits superscripts)
+        m = re.fullmatch(r"([^\[\]]*)((?:\[[0-9]+\])*)", piece, flags=re.ASCII)
+        if m is None:
+            raise SceneError(source, key, "an index must be a non-negative integer in "
+                                          "brackets, as in protocol[1]")
+        name, indices = m.groups()
+        if not name and not (indices and parts):
+            raise SceneError(source, key, "an empty key between dots (write a.b[1].c)")
         if name:
             parts.append(name)
-        while rest:
-            idx, _, rest = rest.partition("]")
-            if not idx.isdigit():
-                raise SceneError(source, key, "an index must be a non-negative integer")
-            parts.append(int(idx))
-            rest = rest.lstrip("[")
+        parts.extend(int(i) for i in re.findall(r"[0-9]+", indices))
     if not parts:
         raise SceneError(source, key, "empty key")
     node = table
@@ -175,6 +182,10 @@ def from_table(table, source=""):
     _require(top, "scene", "model", "run")
     sc = top.sub("scene")
     name = sc.string("name")
+    if not name.strip() or name.startswith(".") or any(
+            c in name for c in "/\\") or not name.isprintable():
+        sc.fail("name", f"must be a plain name (it names the default output file), without "
+                        f"a folder or a leading dot, got {name!r}")
     title = sc.string("title", name)
     sc.done()
     m = top.sub("model")

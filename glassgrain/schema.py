@@ -50,6 +50,7 @@ class Param:
     union: tuple = ()           # type "union": the dataclasses a tagged table may name
     tag: str = "kind"           # type "union": the key naming the member
     axis: bool = False          # the value fixes the length of an output axis
+    used_by: tuple = ()         # run options: the engines that use it (empty: all)
 
     def __post_init__(self):
         if self.type not in TYPES:

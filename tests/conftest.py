@@ -1,7 +1,12 @@
-"""Shared test fixtures: the shipped scene files, split by what they model."""
+"""Shared test fixtures: the shipped scene files, split by what they model, and a
+factory writing the suite's shared scenes (tests/scenes/) into tmp_path."""
 
 import pathlib
 import tomllib
+
+import pytest
+
+import scene_files
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 ALL_SCENES = sorted((ROOT / "protocols").glob("*.toml"))
@@ -14,3 +19,20 @@ def _kind(path):
 # trap-model (dynamics) scenes, and the statics scenes (q-model, continuum, pile)
 DYNAMICS_SCENES = [p for p in ALL_SCENES if _kind(p) == "trap"]
 STATICS_SCENES = [p for p in ALL_SCENES if _kind(p) != "trap"]
+
+
+@pytest.fixture
+def scene_file(tmp_path):
+    """Factory: write the shared scene ``name`` (tests/scenes/) into tmp_path as
+    ``filename`` and return its path. ``replace`` ({old: new}, each old text once) edits
+    the text; ``overrides`` ({dotted key: value}) are applied and validated as
+    ``loads_scene(..., overrides=)`` does, and the resulting scene's TOML is written."""
+    def write(name, *, replace=None, overrides=None, filename="scene.toml"):
+        text = scene_files.text(name, replace)
+        if overrides:
+            from glassgrain.scene import loads_scene
+            text = loads_scene(text, str(scene_files.path(name)), overrides).to_toml()
+        p = tmp_path / filename
+        p.write_text(text)
+        return p
+    return write

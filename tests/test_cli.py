@@ -16,49 +16,12 @@ import glassgrain
 from glassgrain import cli
 from glassgrain.output import OutputExistsError, write_netcdf
 
+import scene_files
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 # Protocol: hold at T = 0.8 for 10, then a staircase 0.8 -> 1.6 in 3 stairs of 5: end 25.
-SCENE = """\
-[scene]
-name = "cli-glass"
-title = "small glass scene for the CLI tests"
-
-[model]
-kind = "trap"
-family = "glass"
-Tg = 1.0
-tau0 = 1.0
-
-[initial]
-state = "prior"
-
-[[protocol]]
-kind = "hold"
-T = 0.8
-duration = 10.0
-
-[[protocol]]
-kind = "staircase"
-from = 0.8
-to = 1.6
-n = 3
-duration = 5.0
-
-[run]
-engine = "stochastic"
-subsystems = 400
-replicas = 2
-seed = 5
-accuracy = 1.0e-3
-times = { values = [0.1, 1.0, 5.0, 9.0, 12.0, 16.0, 21.0, 25.0] }
-observables = ["energy", "hops", "activity",
-               { name = "histogram", bins = 5, range = [0.0, 5.0] },
-               { name = "correlation", t_w = [1.0, 2.0], lags = [0.5, 1.0, 2.0] }]
-
-[output]
-path = "cli_glass.nc"
-"""
+SCENE = scene_files.text("glass_hold_staircase")
 TIMES = np.array([0.1, 1.0, 5.0, 9.0, 12.0, 16.0, 21.0, 25.0])
 # The drive and protocol step in force at each output time (a time on a stair boundary
 # is in the new stair; the end time is in the last stair).
@@ -67,28 +30,7 @@ STEP = np.array([0, 0, 0, 0, 1, 1, 1, 1])
 OBSERVABLES = ("energy", "hops", "activity", "histogram", "correlation")
 
 # Granular scene with only mean observables and engine = "auto".
-AUTO_SCENE = """\
-[scene]
-name = "cli-auto"
-
-[model]
-kind = "trap"
-family = "granular"
-
-[[protocol]]
-kind = "hold"
-Gamma = 1.0
-duration = 100.0
-
-[run]
-engine = "auto"
-subsystems = 300
-replicas = 2
-seed = 9
-accuracy = 1.0e-3
-times = { log = [1.0, 100.0, 5] }
-observables = ["density"]
-"""
+AUTO_SCENE = scene_files.text("granular_hold")
 
 
 def _write(tmp_path, text, name="scene.toml"):
@@ -526,33 +468,8 @@ def test_engine_option_overrides_auto(tmp_path, capsys):
 
 # -- errors found while running ---------------------------------------------------------
 
-LATE_TRIGGER = """\
-[scene]
-name = "late-trigger"
-
-[model]
-kind = "trap"
-family = "glass"
-Tg = 1.0
-
-[[protocol]]
-kind = "hold"
-T = 2.0
-duration = 10.0
-
-[[protocol]]
-kind = "hold"
-T = 1.6
-until = { observable = "energy", reaches = 10.0, max_duration = 100.0 }
-
-[run]
-engine = "stochastic"
-subsystems = 200
-seed = 2
-accuracy = 1.0e-3
-times = { log = [0.1, 10.0, 5] }
-observables = ["energy"]
-"""
+# The second hold's target lies beyond its equilibrium: the trigger never fires.
+LATE_TRIGGER = scene_files.text("glass_late_trigger")
 
 
 @pytest.mark.parametrize("engine", ["stochastic", "master"])

@@ -24,46 +24,13 @@ from glassgrain import rng as rng_mod
 from glassgrain.errors import SceneError
 from glassgrain.scene import parse_value
 
+import scene_files
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 # A hold then a staircase; PARAMS swaps in a one-step protocol, so "step" differs in
 # length between tasks.
-SCENE = """\
-[scene]
-name = "sweep-glass"
-
-[model]
-kind = "trap"
-family = "glass"
-Tg = 1.0
-tau0 = 1.0
-
-[initial]
-state = "prior"
-
-[[protocol]]
-kind = "hold"
-T = 0.8
-duration = 50.0
-
-[[protocol]]
-kind = "staircase"
-from = 0.8
-to = 1.6
-n = 3
-duration = 30.0
-
-[run]
-engine = "stochastic"
-subsystems = 300
-replicas = 2
-seed = 7
-times = { linear = [1.0, 80.0, 9] }
-observables = ["energy", "hops", { name = "histogram", bins = 5, range = [0.0, 5.0] }]
-
-[output]
-path = "sweep_glass.nc"
-"""
+SCENE = scene_files.text("glass_sweep")
 ONE_STEP = [{"kind": "hold", "T": 0.7, "duration": 80.0}]
 TWO_STEPS = [{"kind": "hold", "T": 0.8, "duration": 50.0},
              {"kind": "staircase", "from": 0.8, "to": 1.6, "n": 3, "duration": 10.0}]
@@ -73,28 +40,7 @@ DIMS = ("model_Tg", "protocol", "run_subsystems")
 
 # Above Tg, in equilibrium: about 3400 hops per subsystem, ~0.5 s a task at 2000
 # subsystems; slow enough to kill a sweep between tasks.
-SLOW_SCENE = """\
-[scene]
-name = "sweep-slow"
-
-[model]
-kind = "trap"
-family = "glass"
-Tg = 1.0
-
-[[protocol]]
-kind = "hold"
-T = 1.5
-duration = 1.0e4
-
-[run]
-engine = "stochastic"
-subsystems = 2000
-replicas = 2
-seed = 21
-times = { log = [1.0, 1.0e4, 12] }
-observables = ["energy", "hops"]
-"""
+SLOW_SCENE = scene_files.text("glass_slow_hold")
 SLOW_PARAMS = ["--param", "protocol[0].T=1.3,1.5,1.7,1.9", "--param",
                "run.subsystems=1600,2000"]
 

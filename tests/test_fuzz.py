@@ -31,97 +31,13 @@ from hypothesis import strategies as st
 
 from glassgrain import cli
 
-BASES = [
-    # glass: hold + staircase, every observable kind
-    """
-[scene]
-name = "fz-glass"
-title = "fuzz base: glass"
+import scene_files
 
-[model]
-kind = "trap"
-family = "glass"
-Tg = 1.0
-tau0 = 1.0
-
-[initial]
-state = "prior"
-
-[[protocol]]
-kind = "hold"
-T = 0.8
-duration = 10.0
-
-[[protocol]]
-kind = "staircase"
-from = 0.8
-to = 1.6
-n = 3
-duration = 5.0
-
-[run]
-engine = "stochastic"
-subsystems = 100
-replicas = 1
-seed = 5
-accuracy = 1.0e-3
-times = { values = [0.1, 1.0, 5.0, 12.0, 25.0] }
-observables = ["energy", "hops", { name = "histogram", bins = 5, range = [0.0, 5.0] },
-               { name = "correlation", t_w = [1.0, 2.0], lags = [0.5, 1.0, 2.0] }]
-""",
-    # granular: nowak cycle, master engine
-    """
-[scene]
-name = "fz-granular"
-
-[model]
-kind = "trap"
-family = "granular"
-k = 2.0
-A0 = 3.0
-
-[[protocol]]
-kind = "nowak_cycle"
-low = 0.5
-high = 2.0
-n = 3
-duration = 20.0
-repeats = 2
-
-[run]
-engine = "master"
-accuracy = 1.0e-3
-times = { log = [1.0, 180.0, 6] }
-observables = ["free_volume", "density"]
-""",
-    # glass: Kovacs from equilibrium, trigger, times from a later step
-    """
-[scene]
-name = "fz-kovacs"
-
-[model]
-kind = "trap"
-family = "glass"
-Tg = 1.0
-
-[initial]
-state = "equilibrium"
-T = 2.0
-
-[[protocol]]
-kind = "kovacs"
-T1 = 1.2
-T2 = 1.6
-duration = 20.0
-max_duration = 1.0e3
-
-[run]
-engine = "auto"
-accuracy = 1.0e-3
-times = { log = [0.1, 20.0, 5], from_step = 1 }
-observables = ["energy"]
-""",
-]
+BASES = [scene_files.text(name) for name in (
+    "glass_hold_staircase",      # glass: hold + staircase, every observable kind
+    "granular_nowak_master",     # granular: nowak cycle, master engine
+    "glass_kovacs",              # glass: Kovacs from equilibrium, trigger, times from a later step
+)]
 BASE_TABLES = [tomllib.loads(t) for t in BASES]
 
 # -- values -------------------------------------------------------------------------------

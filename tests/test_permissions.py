@@ -10,27 +10,10 @@ import pytest
 
 from glassgrain import cli
 
-SCENE = """\
-[scene]
-name = "perm"
-
-[model]
-kind = "trap"
-family = "granular"
-
-[[protocol]]
-kind = "hold"
-Gamma = 1.0
-duration = 100.0
-
-[run]
-engine = "stochastic"
-subsystems = 300
-replicas = 2
-seed = 1
-times = { log = [1.0, 100.0, 12] }
-observables = ["density"]
-"""
+# The CLI tests' granular hold, on the stochastic engine (the master engine does not
+# checkpoint) and with 12 output times.
+SCENE = "granular_hold"
+OVERRIDES = {"run.engine": "stochastic", "run.times": {"log": [1.0, 100.0, 12]}}
 
 
 @pytest.fixture
@@ -44,9 +27,8 @@ def _mode(path):
     return stat.S_IMODE(os.stat(path).st_mode)
 
 
-def test_every_command_writes_shareable_files(tmp_path, umask_022):
-    scene = tmp_path / "scene.toml"
-    scene.write_text(SCENE)
+def test_every_command_writes_shareable_files(tmp_path, umask_022, scene_file):
+    scene = scene_file(SCENE, overrides=OVERRIDES)
     out, png, fit, sweep = (tmp_path / n for n in ("o.nc", "o.png", "fit.json", "s.nc"))
     assert cli.main(["run", str(scene), "-o", str(out)]) == 0
     assert cli.main(["run", str(scene), "-o", str(out), "--overwrite"]) == 0
@@ -57,7 +39,7 @@ def test_every_command_writes_shareable_files(tmp_path, umask_022):
         assert _mode(path) == 0o644, (path.name, oct(_mode(path)))
 
 
-def test_checkpoint_files_follow_the_umask(tmp_path, umask_022, monkeypatch):
+def test_checkpoint_files_follow_the_umask(tmp_path, umask_022, monkeypatch, scene_file):
     from glassgrain import checkpoint
     seen = {}
     clear = checkpoint.CheckpointStore.clear
@@ -68,8 +50,7 @@ def test_checkpoint_files_follow_the_umask(tmp_path, umask_022, monkeypatch):
         clear(self)
 
     monkeypatch.setattr(checkpoint.CheckpointStore, "clear", spy)
-    scene = tmp_path / "scene.toml"
-    scene.write_text(SCENE)
+    scene = scene_file(SCENE, overrides=OVERRIDES)
     assert cli.main(["run", str(scene), "-o", str(tmp_path / "o.nc"), "--checkpoint"]) == 0
     assert "manifest.json" in seen and any(n.endswith(".npz") for n in seen)
     assert all(m == 0o644 for m in seen.values()), {n: oct(m) for n, m in seen.items()}

@@ -21,130 +21,28 @@ from glassgrain import cli
 from glassgrain.errors import SceneError
 from glassgrain.scene import load_scene, loads_scene
 
+import scene_files
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PROTOCOLS = sorted((ROOT / "protocols").glob("*.toml"))
 
-# -- valid base scenes -----------------------------------------------------------------
+# -- valid base scenes (shared files in tests/scenes/) --------------------------------
 
-# Total protocol length 10 + 5 + 3 * 5 = 30; output times end at 30.
-GLASS = """\
-[scene]
-name = "base-glass"
-title = "base glass scene for the validation tests"
-
-[model]
-kind = "trap"
-family = "glass"
-Tg = 1.0
-tau0 = 1.0
-
-[initial]
-state = "prior"
-
-[[protocol]]
-kind = "hold"
-T = 0.8
-duration = 10.0
-
-[[protocol]]
-kind = "hold"
-T = 1.2
-duration = 5.0
-
-[[protocol]]
-kind = "staircase"
-from = 1.2
-to = 2.0
-n = 3
-duration = 5.0
-
-[run]
-engine = "stochastic"
-subsystems = 200
-replicas = 1
-seed = 1
-times = { log = [0.1, 30.0, 6] }
-observables = ["energy", "hops", { name = "histogram", bins = 10, range = [0.0, 10.0] }]
-
-[output]
-path = "base_glass.nc"
-"""
-
-# Glass scene whose first step is a triggered hold, from equilibrium at T = 3
-# (<E> = 1.5) to T = 1.2, where <E> relaxes to 6.
-GLASS_TRIGGER = """\
-[scene]
-name = "base-glass-trigger"
-
-[model]
-kind = "trap"
-family = "glass"
-Tg = 1.0
-
-[initial]
-state = "equilibrium"
-T = 3.0
-
-[[protocol]]
-kind = "hold"
-T = 1.2
-until = { observable = "energy", reaches = 2.5 }
-
-[[protocol]]
-kind = "hold"
-T = 1.6
-duration = 10.0
-
-[run]
-engine = "stochastic"
-subsystems = 200
-seed = 2
-times = { log = [0.1, 10.0, 5] }
-observables = ["energy"]
-"""
-
-# Granular scene: density = rho_star - <phi> lies in (0, 1).
-GRANULAR = """\
-[scene]
-name = "base-granular"
-
-[model]
-kind = "trap"
-family = "granular"
-k = 2.0
-phi_max = 1.0
-A0 = 3.0
-
-[initial]
-state = "prior"
-
-[[protocol]]
-kind = "hold"
-Gamma = 1.0
-until = { observable = "density", reaches = 0.4 }
-
-[[protocol]]
-kind = "nowak_cycle"
-low = 0.5
-high = 2.0
-n = 3
-duration = 10.0
-
-[run]
-engine = "stochastic"
-subsystems = 200
-seed = 3
-times = { log = [0.1, 10.0, 5] }
-observables = ["density"]
-"""
-
-BASES = {"glass": GLASS, "glass_trigger": GLASS_TRIGGER, "granular": GRANULAR}
+# The malformed-scene table below names its base by the keys of BASES.
+BASES = {
+    # total protocol length 10 + 5 + 3 * 5 = 30; output times end at 30
+    "glass": "glass_two_holds_staircase",
+    # the first step is a triggered hold, from equilibrium at T = 3 (<E> = 1.5) to
+    # T = 1.2, where <E> relaxes to 6
+    "glass_trigger": "glass_trigger",
+    # density = rho_star - <phi> lies in (0, 1)
+    "granular": "granular_trigger_nowak",
+}
+GLASS = scene_files.text(BASES["glass"])
 
 
 def _one_change(base, old, new):
-    text = BASES[base]
-    assert text.count(old) == 1, f"test bug: {old!r} must occur once in the {base} base"
-    return text.replace(old, new)
+    return scene_files.text(BASES[base], {old: new})
 
 
 # (id, base, old text, new text, accepted field paths, extra strings the message needs)
@@ -228,12 +126,6 @@ MALFORMED = [
 MALFORMED_IDS = [m[0] for m in MALFORMED]
 
 
-def _write(tmp_path, text, name="scene.toml"):
-    p = tmp_path / name
-    p.write_text(text)
-    return p
-
-
 def _check_report(stderr, scene_path, paths, extra):
     """One paragraph, naming the file and one of the accepted field paths, no traceback."""
     assert "Traceback" not in stderr, f"a traceback was printed:\n{stderr}"
@@ -273,8 +165,16 @@ def run_cli_subprocess(args, cwd):
 
 @pytest.mark.parametrize("base", sorted(BASES))
 def test_base_scenes_are_valid(base):
-    scene = loads_scene(BASES[base], f"{base}.toml")
+    scene = loads_scene(scene_files.text(BASES[base]), f"{base}.toml")
     assert isinstance(scene, glassgrain.Scene)
+
+
+@pytest.mark.parametrize("name", scene_files.names())
+def test_shared_scene_files_are_valid(name):
+    """Every scene in tests/scenes/ validates and opens with a one-line comment."""
+    text = scene_files.text(name)
+    assert text.startswith("# ") and not text.splitlines()[1].startswith("#"), name
+    assert isinstance(loads_scene(text, f"{name}.toml"), glassgrain.Scene)
 
 
 def test_base_glass_scene_fields():
@@ -306,9 +206,9 @@ def test_malformed_scene_raises_scene_error(case_id, base, old, new, paths, extr
 
 @pytest.mark.parametrize("command", ["run", "check"])
 @pytest.mark.parametrize("case_id, base, old, new, paths, extra", MALFORMED, ids=MALFORMED_IDS)
-def test_malformed_scene_cli_in_process(tmp_path, capsys, command, case_id, base, old, new,
-                                        paths, extra):
-    scene_path = _write(tmp_path, _one_change(base, old, new))
+def test_malformed_scene_cli_in_process(tmp_path, capsys, scene_file, command, case_id, base,
+                                        old, new, paths, extra):
+    scene_path = scene_file(BASES[base], replace={old: new})
     out = tmp_path / "out.nc"
     args = [command, str(scene_path)]
     if command == "run":
@@ -326,9 +226,9 @@ SUBPROCESS_CASES = ["misspelt-model-key", "nan-T", "trigger-beyond-equilibrium",
 
 
 @pytest.mark.parametrize("case_id", SUBPROCESS_CASES)
-def test_malformed_scene_cli_subprocess(tmp_path, case_id):
+def test_malformed_scene_cli_subprocess(tmp_path, scene_file, case_id):
     _, base, old, new, paths, extra = MALFORMED[MALFORMED_IDS.index(case_id)]
-    scene_path = _write(tmp_path, _one_change(base, old, new))
+    scene_path = scene_file(BASES[base], replace={old: new})
     out = tmp_path / "out.nc"
     proc = run_cli_subprocess(["run", str(scene_path), "-o", str(out), "--subsystems", "100",
                                "--replicas", "1"], tmp_path)
@@ -342,8 +242,8 @@ def test_malformed_scene_cli_subprocess(tmp_path, case_id):
     (["--subsystems", "-5"], "run.subsystems"),
     (["--set", "protocol[1].T=hot"], "protocol[1].T"),
 ], ids=["bad-option-value", "bad-set-value"])
-def test_cli_bad_option_is_reported_with_path(option, field, tmp_path, capsys):
-    scene_path = _write(tmp_path, GLASS)
+def test_cli_bad_option_is_reported_with_path(option, field, tmp_path, capsys, scene_file):
+    scene_path = scene_file(BASES["glass"])
     out = tmp_path / "out.nc"
     status = cli.main(["run", str(scene_path), "-o", str(out), *option])
     captured = capsys.readouterr()
@@ -374,7 +274,7 @@ def test_round_trip_shipped_scene(path):
 
 @pytest.mark.parametrize("base", sorted(BASES))
 def test_round_trip_base_scene(base):
-    scene = loads_scene(BASES[base], "base.toml")
+    scene = loads_scene(scene_files.text(BASES[base]), "base.toml")
     assert loads_scene(scene.to_toml(), "base.toml") == scene
 
 
@@ -431,8 +331,8 @@ def test_with_overrides_changes_exactly_those_fields():
     assert sorted(diff) == sorted([("Tg = 1.0", "Tg = 0.8"), ("T = 1.2", "T = 1.5")])
 
 
-def test_overrides_at_load_match_with_overrides(tmp_path):
-    path = _write(tmp_path, GLASS)
+def test_overrides_at_load_match_with_overrides(scene_file):
+    path = scene_file(BASES["glass"])
     a = load_scene(path, {"model.Tg": 0.8, "protocol[1].T": 1.5})
     b = load_scene(path).with_overrides({"model.Tg": 0.8, "protocol[1].T": 1.5})
     assert a == b
@@ -463,8 +363,8 @@ def test_bad_override_is_reported_with_its_path(key, value, path):
     assert str(info.value).startswith("g.toml: "), str(info.value)
 
 
-def test_set_option_cli_check(tmp_path, capsys):
-    scene_path = _write(tmp_path, GLASS)
+def test_set_option_cli_check(capsys, scene_file):
+    scene_path = scene_file(BASES["glass"])
     status = cli.main(["check", str(scene_path), "--set", "model.Tg=0.8",
                        "--set", "protocol[1].T=1.5"])
     captured = capsys.readouterr()

@@ -95,12 +95,14 @@ def parse_initial(f, family, drive):
 @dataclass(frozen=True)
 class RunOptions:
     subsystems: int = param(10_000, type="integer", low=1, high=10**9,
+                            used_by=("stochastic",),
                             doc="subsystems (traps) per system (stochastic engine)")
-    replicas: int = param(1, type="integer", low=1, axis=True,
+    replicas: int = param(1, type="integer", low=1, axis=True, used_by=("stochastic",),
                           doc="independent systems (stochastic engine)")
     trigger_rtol: float = param(1e-3, low=0.0, high=0.1,
                                 doc="relative tolerance on the time a trigger fires")
     accuracy: float = param(1e-6, low=1e-12, low_open=False, high=0.1,
+                            used_by=("master",),
                             doc="master engine: target absolute error of the means")
 
     def __post_init__(self):

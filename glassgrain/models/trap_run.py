@@ -185,4 +185,8 @@ def _result(scene, sol, stochastic, extra_attrs):
         "trigger_rtol": scene.run.trigger_rtol,
         **extra_attrs,
     }
+    after = int(np.sum(np.asarray(sol.step) < 0))
+    if after:
+        attrs["warnings"] = [f"{after} output value(s) fall after the protocol's end "
+                             f"(t = {float(np.max(sol.end_time)):.6g}); they are nan"]
     return Result(variables, coords, attrs)
