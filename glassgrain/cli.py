@@ -66,11 +66,16 @@ def _given(value, default):
 
 def _cmd_check(args, parser):
     scene = load_scene(args.scene, _overrides(args.set, parser))
-    from .engine import choose_engine
+    from .engine import choose_engine, describe, estimate, unused_options
     engine, reason = choose_engine(scene)
+    est = estimate(scene, engine)
     spec = scene.spec
     what = spec.summary(scene) if spec.summary is not None else f"{scene.kind} model"
     print(f"{args.scene}: ok ({what}, engine {engine}: {reason})")
+    if est is not None:
+        print(f"  needs {describe(est)}")
+    for warning in unused_options(scene, engine):
+        print(f"  warning: {warning}")
     if scene.schedule is not None:
         # the basic steps, numbered as in step_start and times.from_step
         for i, text in enumerate(scene.schedule.descriptions):
@@ -105,6 +110,8 @@ def _cmd_run(args, parser):
     write_netcdf(ds, path, overwrite=args.overwrite, inputs=(args.scene,))
     if checkpoint:
         clear_checkpoint(scene, checkpoint)
+    for warning in filter(None, str(ds.attrs.get("warnings", "")).split("; ")):
+        print(f"glassgrain: warning: {warning}", file=sys.stderr)
     print(f"glassgrain: wrote {path} ({time.perf_counter() - start:.2f} s)",
           file=sys.stderr)
     return 0
@@ -194,12 +201,17 @@ def _run_options(p):
 
 
 def build_parser():
-    p = argparse.ArgumentParser(prog="glassgrain", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="glassgrain",
+        description="Stochastic physics of the compaction and memory of grains, and of "
+                    "their stress statistics: run scene files, check them, fit, plot, sweep, "
+                    "bench. A user error exits with status 2 and one line naming the file "
+                    "and the field.")
     p.add_argument("--version", action="version", version=f"glassgrain {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run a scene and write a netCDF file")
-    r.add_argument("scene")
+    r.add_argument("scene", help="scene file (TOML; see protocols/)")
     r.add_argument("-o", "--output", help="output file (default: the scene's output.path)")
     _run_options(r)
     r.add_argument("--set", action="append", metavar="dotted.key=value",
@@ -212,31 +224,34 @@ def build_parser():
     r.set_defaults(func=_cmd_run)
 
     c = sub.add_parser("check", help="validate a scene without running it")
-    c.add_argument("scene")
-    c.add_argument("--set", action="append", metavar="dotted.key=value")
+    c.add_argument("scene", help="scene file (TOML)")
+    c.add_argument("--set", action="append", metavar="dotted.key=value",
+                   help="override a scene value before checking, as for run")
     c.set_defaults(func=_cmd_check)
 
     f = sub.add_parser("fit", help="fit compaction laws to a run (.nc) or measured data "
                                    "(.csv with a header: time, the fitted column[, sigma])")
-    f.add_argument("file")
+    f.add_argument("file", help="a glassgrain netCDF output, or a CSV of measurements")
     f.add_argument("--law", default="all",
                    help="the law to fit, or all (default); a misspelt name lists the laws")
     f.add_argument("--var", help="variable of a .nc file to fit (default: the compaction "
                                  "curve glassgrain.fits fits by default)")
     f.add_argument("-o", "--output", help="write the results as JSON")
-    f.add_argument("--overwrite", action="store_true")
+    f.add_argument("--overwrite", action="store_true", help="replace an existing JSON file")
     f.set_defaults(func=_cmd_fit)
 
     pl = sub.add_parser("plot", help="default figure of one run (or several, for the "
                                      "Josserand comparison)")
-    pl.add_argument("files", nargs="+")
+    pl.add_argument("files", nargs="+", help="netCDF outputs of glassgrain run or sweep")
     pl.add_argument("-o", "--output", help="PNG file (default: beside the first input)")
-    pl.add_argument("--kind", help="figure kind (default: chosen from the scene)")
-    pl.add_argument("--overwrite", action="store_true")
+    pl.add_argument("--kind", help="figure of the files' model (default: the one their "
+                                   "contents call for; 'generic' for any model with time; "
+                                   "a misspelt name lists the model's figures)")
+    pl.add_argument("--overwrite", action="store_true", help="replace an existing PNG")
     pl.set_defaults(func=_cmd_plot)
 
     w = sub.add_parser("sweep", help="run a parameter sweep and write one netCDF file")
-    w.add_argument("scene")
+    w.add_argument("scene", help="base scene file (TOML)")
     w.add_argument("--param", action="append", required=True,
                    metavar="dotted.key=v1,v2,...",
                    help="a swept scene value, e.g. --param model.A0=1,2,3; the tasks are "

@@ -8,6 +8,7 @@ engine (imported only now) and adds the provenance. The scene is never modified.
 
 from __future__ import annotations
 
+import os
 import tomllib
 
 from . import output, registry, rng as rng_mod, schema
@@ -42,6 +43,78 @@ def choose_engine(scene):
     except ValueError as e:
         where = "run.observables" if scene.run.engine == "auto" else "run.engine"
         raise SceneError(scene.source, where, str(e)) from None
+
+
+# A run estimated to take longer than this on one core is refused before it starts.
+MAX_SECONDS = 30 * 86400.0
+
+
+def available_memory():
+    """Bytes of memory the machine has available now (MemAvailable), else in all."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+
+
+def estimate(scene, engine=None):
+    """The model's :class:`~glassgrain.registry.Estimate` for this scene on ``engine``
+    (default: the one it would run on), or None when the model gives none.
+
+    Raises
+    ------
+    SceneError
+        The run needs more memory than the machine has available, or longer than
+        :data:`MAX_SECONDS` of work on one core: refused before anything is allocated.
+    """
+    if scene.spec.estimate is None:
+        return None
+    engine = engine or choose_engine(scene)[0]
+    try:
+        est = scene.spec.estimate(scene, engine)
+    except TriggerError as e:
+        raise SceneError(scene.source, "", str(e)) from None
+    free = available_memory()
+    if est.memory > free:
+        raise SceneError(scene.source, "run", f"the {engine} engine would need about "
+                                              f"{_bytes(est.memory)}, more than the "
+                                              f"{_bytes(free)} this machine has available; "
+                                              f"ask for fewer outputs, replicas or samples")
+    if est.seconds is not None and est.seconds > MAX_SECONDS:
+        raise SceneError(scene.source, "run",
+                         f"the {engine} engine would need about {est.work:.3g} {est.unit} "
+                         f"(~{describe_time(est.seconds)} on one core); shorten the "
+                         f"protocol or ask for fewer subsystems")
+    return est
+
+
+def describe(est):
+    """One line for an Estimate: memory and work."""
+    text = f"about {_bytes(est.memory)} of memory"
+    if est.work is not None:
+        bound = "" if est.exact else "at least "
+        text += f", {bound}{est.work:.3g} {est.unit}"
+        if est.seconds is not None:
+            text += f" (~{describe_time(est.seconds)} on one core)"
+    return text
+
+
+def _bytes(n):
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if n < 1024 or unit == "TiB":
+            return f"{n:.3g} {unit}"
+        n /= 1024.0
+
+
+def describe_time(seconds):
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if seconds >= size:
+            return f"{seconds / size:.3g} {unit}"
+    return f"{seconds:.2g} s"
 
 
 def unused_options(scene, engine):
@@ -90,6 +163,7 @@ def run(scene, *, overrides=None, progress=None, rng=None, checkpoint=None,
     scene = apply_overrides(scene, overrides, run_overrides)
     name, reason = choose_engine(scene)
     engine = scene.spec.engine(name)
+    estimate(scene, name)
     requested = scene.run.seed if rng is None else rng
     store = None
     if checkpoint is not None and engine.checkpoints:

@@ -53,6 +53,9 @@ class Hold:
     def segments(self):
         return [(self.drive, self.duration, self.until)]
 
+    def n_segments(self):
+        return 1
+
     def describe(self):
         if self.until is not None:
             t = self.until
@@ -82,6 +85,9 @@ class Staircase:
     def segments(self):
         return [(float(d), self.duration, None) for d in self.drives()]
 
+    def n_segments(self):
+        return self.n
+
     def describe(self):
         return (f"staircase {self.start:g} -> {self.stop:g} in {self.n} stairs of "
                 f"{self.duration:g}")
@@ -98,6 +104,10 @@ class NowakCycle:
     duration: float
     repeats: int = 1
     kind = "nowak_cycle"
+
+    def n_segments(self):
+        # the first cycle has 2n - 1 stairs; each later one shares its first stair
+        return (2 * self.n - 1) + (self.repeats - 1) * (2 * self.n - 2)
 
     def segments(self):
         up = Staircase(self.low, self.high, self.n, self.duration).segments()
@@ -285,6 +295,9 @@ class Drive(abc.ABC):
 
 
 STEP_KINDS = ("hold", "staircase", "nowak_cycle", "amplitude_jump", "kovacs")
+# Most constant-drive segments in one protocol: the Schedule holds a few numbers per
+# segment, and the engines loop over them.
+MAX_SEGMENTS = 10**6
 
 
 def parse_protocol(raw, drive, source, start=None):
@@ -299,6 +312,15 @@ def parse_protocol(raw, drive, source, start=None):
                                              "([[protocol]])")
     steps = tuple(_parse_step(Fields(s, f"protocol[{i}]", source), drive)
                   for i, s in enumerate(raw))
+    total = 0
+    for i, step in enumerate(steps):
+        parts = step.expand() if hasattr(step, "expand") else [(None, step)]
+        total += sum(p.n_segments() for _, p in parts)
+        if total > MAX_SEGMENTS:
+            raise SceneError(source, f"protocol[{i}]",
+                             f"the protocol reaches {total} constant-drive segments here, "
+                             f"more than the {MAX_SEGMENTS} an engine takes (fewer stairs "
+                             f"or repeats)")
     if start is not None:
         _check_first_trigger(drive, steps, source, start)
     return steps

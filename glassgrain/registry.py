@@ -47,6 +47,27 @@ def load(ref):
 
 
 @dataclass(frozen=True)
+class Estimate:
+    """What a run will need, known before it starts (``ModelSpec.estimate``).
+
+    ``memory`` in bytes (the largest arrays the engine allocates, to within a factor of a
+    few); ``work`` in ``unit`` (events, site updates) at about ``rate`` per second on one
+    core, or None where the model cannot tell before running; ``exact`` says whether
+    ``work`` is the expected amount (True) or a lower bound (False).
+    """
+
+    memory: float
+    work: float | None = None
+    unit: str = ""
+    rate: float | None = None
+    exact: bool = True
+
+    @property
+    def seconds(self):
+        return None if self.work is None or not self.rate else self.work / self.rate
+
+
+@dataclass(frozen=True)
 class ObservableSpec:
     """One observable: ``kind`` decides which engines can compute it (``auto``)."""
 
@@ -102,6 +123,7 @@ class ModelSpec:
     variant_key: str = "family"
     example: str = ""
     summary: object = None                  # callable(scene) -> str, for `check`
+    estimate: object = None                 # callable(scene, engine) -> Estimate
     check: object = None                    # callable(scene): cross-section checks
     _figures: dict = field(default_factory=dict, compare=False, repr=False)
 

@@ -32,6 +32,8 @@ from ..saveat import SaveAt
 # Triggered holds are checked at the stated tolerance once the system mean is within this
 # many standard errors of the target (see _triggered_hold).
 NOISE_MARGIN = 10.0
+# Shortest check interval of a triggered hold, in units in the last place of the time.
+_ULPS = 64.0
 
 
 class ExitReason(enum.IntEnum):
@@ -448,7 +450,9 @@ def _triggered_hold(sys_, family, schedule, k, t0, lr0, beta, observables, rtol,
         return v >= target if rising else v <= target
 
     lr0_a, beta_a = np.array([lr0]), np.array([beta])
-    min_h = rtol * family.tau0
+    # a check interval is never shorter than a few units in the last place of the time
+    # reached: a hold starting late (t0 >> tau0 / rtol) would otherwise make t + h == t
+    min_h = max(rtol * family.tau0, _ULPS * np.spacing(t0))
     h, t, width = min_h, t0, 0.0
     while not reached(m):
         if t - t0 >= max_duration:
@@ -463,7 +467,7 @@ def _triggered_hold(sys_, family, schedule, k, t0, lr0, beta, observables, rtol,
         # within one long interval and fire the trigger early in it
         noise = float(np.std(sys_.x)) / math.sqrt(sys_.x.size)
         width = t_b - t
-        floor = max(min_h, rtol * (t_b - t0))
+        floor = max(min_h, rtol * (t_b - t0), _ULPS * np.spacing(t_b))
         distance = abs(target - m_new)
         slope = abs(m_new - m) / width
         if distance < NOISE_MARGIN * noise:

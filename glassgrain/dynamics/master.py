@@ -84,6 +84,7 @@ STEPS_COEF = 0.25
 PANEL_COEF = 3.5
 _FIRST_STEP = 1.0e-3          # tau0 = _FIRST_STEP / fastest rate of the segment
 _TAIL_EPS = 1.0e-3            # r(b_max) t_end <= _TAIL_EPS * accuracy
+_ULPS = 64.0                  # shortest step, in units in the last place of t
 _SQ5 = math.sqrt(5.0)
 _NODES = np.array([(5.0 - _SQ5) / 10.0, (5.0 + _SQ5) / 10.0, 1.0])
 
@@ -569,6 +570,9 @@ def _integrate(family, grid, schedule, times, *, steps_per_decade, initial_drive
                 t_geo = t_anchor + tau0 * q ** n
                 if t_geo <= t * (1 + 1e-15):
                     t_geo = t_anchor + tau0 * q ** (n + 1)
+            # a step shorter than the resolution of t cannot be taken (a switch late in
+            # the run, t >> tau0, would otherwise step by zero forever)
+            t_geo = max(t_geo, t + _ULPS * np.spacing(t))
             i_stop = np.searchsorted(stops, t, side="right")
             t_next = min(t_geo, t_end)
             if i_stop < len(stops) and stops[i_stop] < t_next:

@@ -64,6 +64,28 @@ def figure_for(ds):
     return "statics"
 
 
+# Site updates per second of the q-model kernel on one core (``glassgrain bench``, 4).
+SITE_RATE = 2e8
+
+
+def estimate(scene, engine):
+    """Memory of the stored fields (``weights``, ``response_sample``: count x depth x
+    sites), the response sums and correlation snapshots, and the work in site updates."""
+    m, save, samples = scene.model, scene.save, scene.run.samples
+    rows = 8.0                                   # state rows, neighbour table, blocks
+    for name in ("weights", "response_sample"):
+        if name in save:
+            rows += min(save.options(name).count, samples) * m.depth
+    if "response_mean" in save:
+        rows += 2 * m.depth
+    if "weight_correlation" in save:
+        rows += 2 * len(save.options("weight_correlation").depths)
+    # the stored arrays are reshaped, not copied, into the Dataset; netCDF writes a copy
+    return registry.Estimate(memory=2 * 8.0 * m.sites * rows + 8.0 * (1 << 18),
+                             work=float(samples) * m.depth * m.sites, unit="site updates",
+                             rate=SITE_RATE)
+
+
 def summary(scene):
     m = scene.model
     return (f"{m.dimension}+1 lattice, N = {m.neighbours}, {m.law.TAG} law, width "
@@ -112,4 +134,5 @@ SPEC = registry.register(registry.ModelSpec(
     example=EXAMPLE,
     summary=summary,
     check=check_scene,
+    estimate=estimate,
 ))

@@ -198,6 +198,40 @@ def figure_for(ds):
     return "compaction"
 
 
+# Hops per second of the event kernel on one core (``glassgrain bench``, section 1).
+KERNEL_RATE = 2e7
+
+
+def estimate(scene, engine):
+    """Memory and, for the stochastic engine, the expected number of hops: the master
+    equation's activity integral (at 1 % accuracy) times subsystems and replicas. A
+    trigger the mean cannot reach is reported here (TriggerError), before any run."""
+    save, run = scene.save, scene.run
+    J = len(save.times)
+    hist, corr = save.options("histogram"), save.options("correlation")
+    bins = len(hist.edges) - 1 if hist is not None else 0
+    W, L = (len(corr.t_w), len(corr.lags)) if corr is not None else (0, 0)
+    traced = min(save.options("trace").count, run.subsystems) if "trace" in save else 0
+    # one system's outputs; the engines hold a few copies while assembling results
+    outputs = 8.0 * (J * (3 + bins) + W * (L + 1) + traced * J)
+    if engine == "master":
+        return registry.Estimate(memory=4 * outputs + 8.0 * 1e6)
+    from ..dynamics import master
+    from ..saveat import SaveAt
+    drive = scene.initial.drive if scene.initial.state == "equilibrium" else None
+    sched = scene.schedule
+    end = sched.fixed_end()
+    if end is None:                       # locate the triggers first
+        end = master.solve(scene.model, sched, SaveAt(save.times, save.from_step),
+                           initial_drive=drive, accuracy=1e-2).end_time
+    hops = master.solve(scene.model, sched, SaveAt((float(end),)), initial_drive=drive,
+                        accuracy=1e-2).hops[-1]
+    state = 8.0 * run.subsystems * (5 + (W > 0)) + 3 * 8.0 * (1 << 16)
+    return registry.Estimate(memory=state + 4 * run.replicas * outputs,
+                             work=float(hops) * run.subsystems * run.replicas,
+                             unit="hops", rate=KERNEL_RATE)
+
+
 def summary(scene):
     n = len(scene.protocol)
     return (f"{scene.model.name} family, {n} protocol entr{'y' if n == 1 else 'ies'}")
@@ -264,4 +298,5 @@ SPEC = registry.register(registry.ModelSpec(
     figure_for=figure_for,
     example=EXAMPLE,
     summary=summary,
+    estimate=estimate,
 ))
