@@ -22,7 +22,7 @@ import shutil
 import numpy as np
 
 from .errors import CheckpointError
-from .output import write_atomic
+from .output import write_atomic, write_netcdf
 
 MANIFEST = "manifest.json"
 
@@ -126,8 +126,7 @@ class CheckpointStore:
             return {k: f[k] for k in f.files}
 
     def save_dataset(self, name, ds):
-        write_atomic(self.path(name), lambda tmp: ds.to_netcdf(tmp, engine="netcdf4"),
-                     overwrite=True)
+        write_netcdf(ds, self.path(name), overwrite=True)
 
     def clear(self):
         """Remove the folder, if this store made or resumed it."""

@@ -15,19 +15,19 @@ does not depend on the number of workers, the executor or the order tasks finish
 How variables combine
 ---------------------
 Every data variable of a single run gains the sweep dimensions in front, ``(sweep...,
-replica, time, ...)``. A non-index coordinate (``drive``, ``step``, ``time_absolute``,
-``step_description``, ``bin_lower``...) that is identical in every task stays as it is in
-a single run; one that differs between tasks (the drive when a protocol value is swept,
-the steps of a triggered protocol) gains the sweep dimensions and stays a coordinate (the
-rule of ``xarray.concat(coords="different")``). A dimension without an index whose length
-differs between tasks (``step``, when a swept value changes the number of protocol
-steps) is padded to the longest task: NaN for numbers (integers become floats), ``""``
-for text; the padded variable's ``sweep_padding`` attribute says so. Index coordinates
-(``time``, ``replica``, ``bin``, ``t_w``, ``lag``) and the set of variables must be the
-same in every task: a sweep that changes the engine, the replicas, the output times or
-the observables is refused before it runs (run one sweep per value instead); for a
-statics scene, whose axes come from the compute object, a swept value that changes them
-(``model.width``) is refused when the tasks combine (the checkpoint is kept).
+replica, time, ...)``. A non-index coordinate (``drive``, ``step_index``,
+``time_absolute``, ``step_description``, ``bin_bounds``...) that is identical in every
+task stays as it is in a single run; one that differs between tasks (the drive when a
+protocol value is swept, the steps of a triggered protocol) gains the sweep dimensions and
+stays a coordinate (the rule of ``xarray.concat(coords="different")``). A dimension
+without an index whose length differs between tasks (``step``, when a swept value changes
+the number of protocol steps) is padded to the longest task: NaN for numbers (integers
+become floats), ``""`` for text; the padded variable's ``sweep_padding`` attribute says
+so. Index coordinates (``time``, ``replica``, ``bin``, ``t_w``, ``lag``) and the set of
+variables must be the same in every task: a sweep that changes the engine, the replicas,
+the output times or the observables is refused before it runs (run one sweep per value
+instead); for a statics scene, whose axes come from the compute object, a swept value that
+changes them (``model.width``) is refused when the tasks combine (the checkpoint is kept).
 Global attributes of the tasks that agree are kept; those that differ become per-task
 variables ``task_<name>`` over the sweep dimensions; ``task_scene`` always holds each
 task's scene as TOML text and the global ``scene`` the base scene.
@@ -225,8 +225,9 @@ def plan(scene, params, *, overrides=None, rng=None, **run_overrides):
         dims[d] = key
         if not vals:
             raise SceneError(source, where, "needs at least one value")
-        texts = [_value_text(v) for v in vals]
-        dup = sorted({t for t in texts if texts.count(t) > 1})
+        # 1 and 1.0 are one value spelled twice (one task twice, one coordinate twice)
+        same = [float(v) if schema.is_number(v) else _value_text(v) for v in vals]
+        dup = sorted({_value_text(v) for v, k in zip(vals, same) if same.count(k) > 1})
         if dup:
             raise SceneError(source, where, f"repeats the value(s) {', '.join(dup)}")
         for v in vals:
@@ -304,7 +305,11 @@ def parse_scheduler(spec):
         if kind == "dask":
             _import_distributed()
         return kind, workers, None
-    if re.fullmatch(r"[a-z]+://\S+", spec):
+    if re.fullmatch(r"https?://\S+", spec):
+        raise SceneError("", "--scheduler", f"{spec} is a web address (a dask dashboard?); "
+                                            f"give the scheduler's own address, like "
+                                            f"tcp://host:8786")
+    if re.fullmatch(r"(tcp|tls|ucx|inproc|ws|wss)://\S+", spec):
         _import_distributed()
         return "address", None, spec
     raise SceneError("", "--scheduler", f"must be serial, local, local:N, dask, dask:N or a "
@@ -575,13 +580,15 @@ def _stack(name, variables, dims, shape, sizes):
         out[...] = fill
     for k, a in enumerate(arrays):
         out[(k,) + tuple(slice(0, s) for s in a.shape)] = a
-    return xr.Variable(dims + first.dims, out.reshape(shape + target), attrs)
+    # the first task's encoding (int32 with its fill value, ...) carries over
+    return xr.Variable(dims + first.dims, out.reshape(shape + target), attrs,
+                       encoding=first.encoding)
 
 
 def combine(p, results, reused=0):
     """One Dataset from the tasks' Datasets (in task order); see the module docstring."""
     first = results[0]
-    # (a single run has a coordinate step over time beside its dimension step)
+    # the dimensions with an index: not step (the protocol's steps) nor nv (of bounds)
     indexes = [n for n in first.dims if n in first.indexes]
     names = set(first.variables)
     for i, ds in enumerate(results):
@@ -599,14 +606,16 @@ def combine(p, results, reused=0):
                              f"sweep must share their axes")
     coords, data = dict(_sweep_coords(p)), {}
     for n in indexes:
-        coords[n] = xr.Variable(first[n].dims, first[n].values, first[n].attrs)
+        coords[n] = xr.Variable(first[n].dims, first[n].values, first[n].attrs,
+                                encoding=first[n].encoding)
     for name in first.variables:
         if name in indexes:
             continue
         vs = [ds.variables[name] for ds in results]
         if name in first.coords:
             if all(_same(v, vs[0]) for v in vs[1:]):
-                coords[name] = xr.Variable(vs[0].dims, vs[0].values, vs[0].attrs)
+                coords[name] = xr.Variable(vs[0].dims, vs[0].values, vs[0].attrs,
+                                           encoding=vs[0].encoding)
             else:
                 coords[name] = _stack(name, vs, p.dims, p.shape, sizes)
         else:

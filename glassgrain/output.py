@@ -70,20 +70,17 @@ def clean_attr(v):
 
 @functools.lru_cache(maxsize=1)
 def source_revision():
-    """The git commit of a development install (the package inside a git work tree),
-    with ``+dirty`` when it has uncommitted changes; "" for an installed release."""
+    """The git commit of a development install (the package inside a git work tree);
+    "" for an installed release. (Uncommitted changes are not flagged: a flag read by each
+    worker of a sweep while files change would make identical tasks differ.)"""
     top = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     if not os.path.exists(os.path.join(top, ".git")):
         return ""
     try:
-        head = subprocess.run(["git", "-C", top, "rev-parse", "HEAD"], capture_output=True,
+        return subprocess.run(["git", "-C", top, "rev-parse", "HEAD"], capture_output=True,
                               text=True, timeout=5, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", top, "status", "--porcelain",
-                                "--untracked-files=no"], capture_output=True, text=True,
-                               timeout=5).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return ""
-    return head + ("+dirty" if dirty else "")
 
 
 def provenance(scene, engine, reason, root, random):
@@ -107,12 +104,23 @@ def provenance(scene, engine, reason, root, random):
 
 
 def make_dataset(*, variables, coords, attrs):
-    """Build a Dataset; ``variables``/``coords`` map name -> (dims, values, attrs)."""
+    """Build a Dataset; ``variables``/``coords`` map name -> (dims, values, attrs).
+
+    The Dataset is the one xarray reads back from its file: a variable whose attrs
+    declare a ``_FillValue`` (an integer sentinel, CF section 2.5.1) is decoded as on
+    reading, into floats with NaN where the sentinel was, the sentinel and the integer
+    type kept in its encoding for :func:`write_netcdf`. A run and its file then hold the
+    same values, and code reading either sees the same thing.
+    """
     import xarray as xr
 
     data = {k: xr.Variable(d, np.asarray(v), a) for k, (d, v, a) in variables.items()}
     crds = {k: xr.Variable(d, np.asarray(v), a) for k, (d, v, a) in coords.items()}
     ds = xr.Dataset(data, coords=crds)
+    # only the masking of declared fill values: the rest of decoding (times, character
+    # arrays, the coordinates attribute) has nothing to do on a Dataset built here
+    ds = xr.decode_cf(ds, concat_characters=False, decode_times=False,
+                      decode_coords=False, decode_timedelta=False).load()
     ds.attrs.update({k: clean_attr(v) for k, v in attrs.items()})
     ds.attrs.setdefault("Conventions", CONVENTIONS)
     ds.attrs.setdefault("history", f"{timestamp()} created by glassgrain")
@@ -223,7 +231,66 @@ def _remove(tmp):
         pass
 
 
+# lossless: deflate (with the byte shuffle, xarray's default alongside it)
+COMPRESSION = {"zlib": True, "complevel": 4}
+# below this size an array is stored contiguous: a chunked (compressible) variable costs
+# HDF5 a chunk index of about 2 KiB, more than deflate saves on a small array
+COMPRESS_MIN_BYTES = 4096
+# what xarray decoded a variable with (a Dataset read from a file, or an integer
+# sentinel of make_dataset): kept, so that it is written back as it was
+_DECODED = ("dtype", "_FillValue", "missing_value")
+
+
+def netcdf_encoding(ds):
+    """The encoding :func:`write_netcdf` gives each variable of ``ds``.
+
+    * Numeric arrays of at least :data:`COMPRESS_MIN_BYTES` are compressed
+      (:data:`COMPRESSION`; lossless). Strings are not: HDF5 filters do not apply to
+      variable-length strings.
+    * Integers are stored as int32 when their values (and fill value) fit, int64 only
+      when they do not: the values read back are the same.
+    * Coordinate variables (one per dimension, named after it) and the variables a
+      ``bounds`` attribute names have no ``_FillValue``: CF (sections 2.5.1 and 7.1)
+      allows no missing values there, and xarray would otherwise add NaN to floats.
+    * The dtype and fill value a variable was decoded with are kept.
+
+    Returns
+    -------
+    dict
+        variable name -> encoding, for ``Dataset.to_netcdf(encoding=...)``.
+    """
+    bounds = {v.attrs["bounds"] for v in ds.variables.values() if "bounds" in v.attrs}
+    out = {}
+    for name, var in ds.variables.items():
+        enc = {k: var.encoding[k] for k in _DECODED if k in var.encoding}
+        if name in ds.dims or name in bounds:
+            enc["_FillValue"] = None
+        if var.dtype.kind in "biuf" and var.nbytes >= COMPRESS_MIN_BYTES:
+            enc.update(COMPRESSION)
+        stored = np.dtype(enc.get("dtype", var.dtype))
+        if stored.kind in "iu" and stored.itemsize > 4 and _fits_int32(var, enc):
+            enc["dtype"] = np.dtype(np.int32)
+        out[name] = enc
+    return out
+
+
+def _fits_int32(var, enc):
+    """Whether the values (decoded integers may be floats with NaN) and the fill value
+    of an integer variable lie in the int32 range."""
+    values = np.asarray(var.values)
+    if values.dtype.kind == "f":
+        values = values[np.isfinite(values)]
+    fill = enc.get("_FillValue")
+    if fill is not None:
+        values = np.append(values, fill)
+    info = np.iinfo(np.int32)
+    return values.size == 0 or bool(info.min <= values.min() and values.max() <= info.max)
+
+
 def write_netcdf(ds, path, overwrite=False, inputs=()):
-    """Write ``ds`` to ``path`` atomically (see :func:`write_atomic`)."""
-    return write_atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4"), overwrite,
-                        inputs)
+    """Write ``ds`` to ``path`` atomically (see :func:`write_atomic`), with the encoding
+    of :func:`netcdf_encoding` (compressed, int32 where it suffices, CF fill values)."""
+    encoding = netcdf_encoding(ds)
+    return write_atomic(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4",
+                                                       encoding=encoding),
+                        overwrite, inputs)

@@ -37,7 +37,7 @@ def _assert_same(a, b):
     assert set(a.data_vars) == set(b.data_vars)
     for v in a.data_vars:
         np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
-    for c in ("drive", "step", "time_absolute"):
+    for c in ("drive", "step_index", "time_absolute"):
         np.testing.assert_array_equal(a[c].values, b[c].values, err_msg=c)
 
 

@@ -91,12 +91,13 @@ def _check_layout(ds, *, stochastic, replicas=2):
     assert ds.sizes["bin"] == 5
     assert ds["correlation"].dims == lead + ("t_w", "lag")
     assert ds.sizes["t_w"] == 2 and ds.sizes["lag"] == 3
-    # drive and step are coordinates along time
-    for name in ("drive", "step"):
+    # drive and step_index are coordinates along time
+    for name in ("drive", "step_index"):
         assert name in ds.coords, f"{name} is not a coordinate: {list(ds.coords)}"
         assert ds[name].dims == lead + ("time",), (name, ds[name].dims)
     np.testing.assert_allclose(ds["drive"].values, np.broadcast_to(DRIVE, ds["drive"].shape))
-    np.testing.assert_array_equal(ds["step"].values, np.broadcast_to(STEP, ds["step"].shape))
+    np.testing.assert_array_equal(ds["step_index"].values,
+                                  np.broadcast_to(STEP, ds["step_index"].shape))
     assert "step_start" in ds.data_vars
     assert ds["step_start"].dims == lead + ("step",)
     np.testing.assert_allclose(ds["step_start"].values,
@@ -292,7 +293,7 @@ def _assert_same_data(a, b):
     assert set(a.data_vars) == set(b.data_vars)
     for k in a.data_vars:
         np.testing.assert_array_equal(a[k].values, b[k].values, err_msg=k)
-    for k in ("drive", "step"):
+    for k in ("drive", "step_index"):
         np.testing.assert_array_equal(a[k].values, b[k].values, err_msg=k)
 
 

@@ -60,10 +60,12 @@ def _env():
 
 
 def _assert_same(a, b):
-    """Identical data, coordinates and attributes, apart from the creation stamp."""
+    """Identical data, coordinates and attributes, apart from the creation stamp and the
+    command line of the process that made them."""
     a, b = a.copy(), b.copy()
     for ds in (a, b):
         ds.attrs.pop("history", None)
+        ds.attrs.pop("command_line", None)
     xr.testing.assert_identical(a, b)
 
 
@@ -113,8 +115,8 @@ def test_layout_and_padding(serial):
     # not, and stay as in one run
     assert ds["drive"].dims == dims + ("replica", "time")
     assert set(one["drive"].values.ravel()) == {0.7}
-    assert ds["bin_lower"].dims == ("bin",)
-    assert set(ds.coords) >= {"drive", "step", "step_description", "time", "replica"}
+    assert ds["bin_bounds"].dims == ("bin", "nv")
+    assert set(ds.coords) >= {"drive", "step_index", "step_description", "time", "replica"}
     # provenance: the base scene, the parameters, the root entropy, each task's scene
     assert ds.attrs["scene"] == glassgrain.load_scene(path).to_toml()
     assert json.loads(ds.attrs["sweep_parameters"]) == PARAMS

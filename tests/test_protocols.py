@@ -64,7 +64,7 @@ def shrink_overrides(scene):
 def _finite_where_running(ds, name):
     """Values of a (replica, time) variable at the times the protocol was still running."""
     v = ds[name].values
-    running = ds["step"].values >= 0
+    running = np.isfinite(ds["step_index"].values)
     assert running.shape == v.shape[:running.ndim]
     return v[running]
 
@@ -110,7 +110,7 @@ def test_protocol_file_runs_small_stochastic(path, tmp_path, capsys):
         vals = _finite_where_running(ds, name)
         assert vals.size and np.all(np.isfinite(vals)), f"{name} not finite while running"
     # the drive in force is one of the protocol's drive values
-    drives = ds["drive"].values[ds["step"].values >= 0]
+    drives = ds["drive"].values[np.isfinite(ds["step_index"].values)]
     assert np.all(np.isin(np.round(drives, 12), np.round(ran.schedule.drive, 12)))
     starts = ds["step_start"].values
     assert np.all(np.diff(starts, axis=-1) > 0) and np.all(starts[:, 0] == 0.0)
@@ -154,7 +154,7 @@ def test_josserand_trigger_switches_at_the_target(path):
     np.testing.assert_allclose(ds["time_absolute"].values - switch[:, None],
                                np.broadcast_to(ds["time"].values, (2, ds.sizes["time"])),
                                rtol=0, atol=1e-12 * switch.max())
-    assert np.all(ds["step"].values[:, 0] == 1)
+    assert np.all(ds["step_index"].values[:, 0] == 1)
     rho0 = ds["density"].values[:, 0]
     # within a few standard errors of the target (std of phi is about 0.2, N = 2000)
     assert np.all(np.abs(rho0 - target) < 5 * 0.2 / np.sqrt(2000)), rho0

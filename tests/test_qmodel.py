@@ -411,8 +411,13 @@ def test_outputs_build_a_dataset():
     assert calls == [(1, 3), (2, 3), (3, 3)]
     assert ds["weight_pdf"].dims == ("pdf_depth", "w_bin")
     assert ds["weights"].dims == ("sample", "depth", "x")
-    for v in ds.variables.values():
-        assert v.attrs["units"] == "1" and v.attrs["long_name"]
+    bounds = {v.attrs["bounds"] for v in ds.variables.values() if "bounds" in v.attrs}
+    assert bounds == {"w_bin_bounds"}
+    for name, v in ds.variables.items():
+        if name in bounds:
+            assert not v.attrs, name         # CF 7.1: it takes its coordinate's attributes
+        else:
+            assert v.attrs["units"] == "1" and v.attrs["long_name"], name
     m2 = QModel(dimension=2, neighbours=4, width=6, depth=5).compute(
         2, rng=1, observables={"response_mean": {}, "weight_correlation": {"depths": [5]}})
     ds2 = make_dataset(variables=m2.variables, coords=m2.coords, attrs=m2.attrs)

@@ -73,9 +73,10 @@ def estimate(scene, engine):
     sites), the response sums and correlation snapshots, and the work in site updates."""
     m, save, samples = scene.model, scene.save, scene.run.samples
     rows = 8.0                                   # state rows, neighbour table, blocks
-    for name in ("weights", "response_sample"):
-        if name in save:
-            rows += min(save.options(name).count, samples) * m.depth
+    kept = [n for n in ("weights", "response_sample") if n in save]
+    # the kept samples share one count: the one given, else 1
+    count = max([save.options(n).count or 1 for n in kept], default=0)
+    rows += len(kept) * min(count, samples) * m.depth
     if "response_mean" in save:
         rows += 2 * m.depth
     if "weight_correlation" in save:

@@ -1,12 +1,18 @@
 """The trap model's engines, behind its spec: a scene in, a :class:`~glassgrain.output.Result`
 out, the same layout from both engines.
 
-Dims ``replica`` (stochastic engine only) and ``time``; the drive in force and the active
-protocol step as coordinates along time (``step_index``; -1 after the protocol's end);
-``step_start``; one variable per requested observable. The Dataset says what a figure
-needs: the family, the drive's name and the protocol step kinds (attributes) and, for each
-trigger observable, its equilibrium value at each basic step's drive (coordinates
-``equilibrium_<observable>`` along ``step``, nan where there is none).
+Dims ``replica`` (stochastic engine only), ``time`` and ``step`` (the protocol's basic
+steps); the drive in force and the index of the active protocol step as coordinates along
+time (``step_index``: its ``_FillValue`` -1 marks output times after the protocol's end,
+NaN once read); ``step_start`` and ``step_description`` along ``step``; one variable per
+requested observable; histogram bins with their edges as CF bounds (``bin_bounds``). The
+Dataset says what a figure needs: the family, the drive's name and the protocol step kinds
+(attributes) and, for each trigger observable, its equilibrium value at each basic step's
+drive (coordinates ``equilibrium_<observable>`` along ``step``, nan where there is none).
+
+Model time is dimensionless (in units of the hop time scale, or a number of taps), so
+``time`` is not a CF time coordinate, which needs units "<unit> since <epoch>"; its
+``comment`` says so.
 """
 
 from __future__ import annotations
@@ -143,28 +149,37 @@ def _result(scene, sol, stochastic, extra_attrs):
     coords = {
         "time": (("time",), times, {"long_name": f"{time_name} since {since}, in units of "
                                                  f"the hop time scale", "units": "1",
-                                    "origin_step": origin}),
+                                    "origin_step": origin,
+                                    "comment": "dimensionless model time: not a CF time "
+                                               "coordinate, whose units must be '<unit> "
+                                               "since <epoch>'"}),
         "time_absolute": (lead + ("time",), sol.output_time,
                           {"long_name": f"{time_name} since the protocol start",
                            "units": "1"}),
         "drive": (lead + ("time",), sol.drive,
                   {"long_name": f"drive {family.drive} in force", "units": "1"}),
-        "step": (lead + ("time",), sol.step,
-                 {"long_name": "index of the active protocol step (-1 after the end)",
-                  "units": "1"}),
+        # not named "step": a variable over time named like the dimension step would
+        # pass for its coordinate, and ds.sel(step=...) would silently select nothing
+        "step_index": (lead + ("time",), sol.step,
+                       {"long_name": "index (along step) of the active protocol step",
+                        "units": "1", "_FillValue": -1,
+                        "comment": "missing (-1 in the file) after the protocol's end"}),
         "step_description": (("step",), np.array(schedule.descriptions, dtype=object),
                              {"long_name": "protocol step"}),
         **_step_equilibria(scene),
     }
     if stochastic:
-        coords["replica"] = (("replica",), np.arange(scene.run.replicas), {"units": "1"})
+        coords["replica"] = (("replica",), np.arange(scene.run.replicas),
+                             {"long_name": "index of the independent replica",
+                              "units": "1"})
     hist, corr = save.options("histogram"), save.options("correlation")
     if hist is not None:
         edges = np.array(hist.edges)
         coords["bin"] = (("bin",), 0.5 * (edges[1:] + edges[:-1]),
-                         {"long_name": f"bin centre of {family.state}", "units": "1"})
-        coords["bin_lower"] = (("bin",), edges[:-1], {"units": "1"})
-        coords["bin_upper"] = (("bin",), edges[1:], {"units": "1"})
+                         {"long_name": f"bin centre of {family.state}", "units": "1",
+                          "bounds": "bin_bounds"})
+        # CF 7.1: a bounds variable takes its coordinate's attributes, and repeats none
+        coords["bin_bounds"] = (("bin", "nv"), np.stack([edges[:-1], edges[1:]], 1), {})
     if corr is not None:
         coords["t_w"] = (("t_w",), np.array(corr.t_w), {"long_name": "waiting time",
                                                          "units": "1"})

@@ -420,10 +420,6 @@ class ScalarContinuum:
             if progress is not None:
                 progress(s + 1, samples)
 
-        coords = {
-            "depth": (("depth",), depths, _attrs("depth below the free surface (t)")),
-            "x": (("x",), x, _attrs("horizontal position (cell centre)")),
-        }
         v = {}
         if "response_mean" in obs:
             v["response_mean"] = (("depth", "x"), force * g_sum / samples, _attrs(
@@ -459,6 +455,12 @@ class ScalarContinuum:
         if "weight_mean" in obs:
             v["weight_mean"] = (("depth",), wmean.mean(0), _attrs(
                 "mean weight per unit width (rho * depth)"))
+        # the axes only where a variable has them: a dimension no variable uses would be
+        # left in the file (diffusion_renormalised alone is a scalar)
+        used = {d for dims, _, _ in v.values() for d in dims}
+        axes = {"depth": (("depth",), depths, _attrs("depth below the free surface (t)")),
+                "x": (("x",), x, _attrs("horizontal position (cell centre)"))}
+        coords = {k: c for k, c in axes.items() if k in used}
         attrs = {
             "seed_entropy": entropy_string(root),
             "reading": self.reading,

@@ -829,12 +829,6 @@ class QModel:
         # -- results ----------------------------------------------------------------------
         V, C = {}, {}
         depth_c = np.arange(1, H + 1)
-        C["depth"] = (("depth",), depth_c,
-                      _attrs("depth below the free surface, in grain rows",
-                             positive="down"))
-        for ax in spatial:
-            C[ax] = ((ax,), np.arange(W), _attrs(f"lattice {ax} index (periodic, width "
-                                                 f"{W}); separation for correlations"))
         n_sites = samples * S
         if want_mean:
             V["weight_mean"] = (("depth",), mean_acc / n_sites,
@@ -854,8 +848,8 @@ class QModel:
             C["w_bin"] = (("w_bin",), centres,
                           _attrs("reduced weight u = w / <w> (bin centre)",
                                  bounds="w_bin_bounds"))
-            C["w_bin_bounds"] = (("w_bin", "nv"), np.stack([edges[:-1], edges[1:]], 1),
-                                 _attrs("reduced weight bin bounds"))
+            # CF 7.1: a bounds variable takes its coordinate's attributes, and repeats none
+            C["w_bin_bounds"] = (("w_bin", "nv"), np.stack([edges[:-1], edges[1:]], 1), {})
             V["weight_pdf"] = (("pdf_depth", "w_bin"), hist[:, 1:-1] / (total * widths),
                                _attrs("probability density of u = w / <w>",
                                       count=total, stride=o.stride,
@@ -909,6 +903,17 @@ class QModel:
                                   _attrs("mean participation ratio Y2 = sum G^2 / "
                                          "(sum G)^2 of the single-sample response",
                                          **resp_attrs))
+        # the lattice axes only where a variable has them: a dimension no variable uses
+        # would be left in the file (a weight_pdf-only run has neither depth nor x)
+        used = {d for dims, _, _ in V.values() for d in dims}
+        # depth is a row index, not a length: no CF "positive", which marks a vertical
+        # coordinate in units of length or pressure
+        axes = {"depth": (("depth",), depth_c,
+                          _attrs("depth below the free surface, in grain rows")),
+                **{ax: ((ax,), np.arange(W), _attrs(f"lattice {ax} index (periodic, width "
+                                                    f"{W}); separation for correlations"))
+                   for ax in spatial}}
+        C.update({k: c for k, c in axes.items() if k in used})
         law_params = " ".join(f"{k}={v!r}" for k, v in self.law.params().items())
         attrs = {"dimension": self.dimension, "neighbours": self.neighbours,
                  "law": self.law.TAG, "law_params": law_params, "w0": self.w0, "width": W,
