@@ -580,9 +580,14 @@ def _stack(name, variables, dims, shape, sizes):
         out[...] = fill
     for k, a in enumerate(arrays):
         out[(k,) + tuple(slice(0, s) for s in a.shape)] = a
-    # the first task's encoding (int32 with its fill value, ...) carries over
     return xr.Variable(dims + first.dims, out.reshape(shape + target), attrs,
-                       encoding=first.encoding)
+                       encoding=_numeric_encoding(first))
+
+
+def _numeric_encoding(var):
+    """A task variable's numeric encoding (int32 with its fill value, ...), carried over to
+    the combined one; a string's (the fixed width of one task's file) is not."""
+    return dict(var.encoding) if var.dtype.kind in "biuf" else {}
 
 
 def combine(p, results, reused=0):
@@ -607,7 +612,7 @@ def combine(p, results, reused=0):
     coords, data = dict(_sweep_coords(p)), {}
     for n in indexes:
         coords[n] = xr.Variable(first[n].dims, first[n].values, first[n].attrs,
-                                encoding=first[n].encoding)
+                                encoding=_numeric_encoding(first[n].variable))
     for name in first.variables:
         if name in indexes:
             continue
@@ -615,7 +620,7 @@ def combine(p, results, reused=0):
         if name in first.coords:
             if all(_same(v, vs[0]) for v in vs[1:]):
                 coords[name] = xr.Variable(vs[0].dims, vs[0].values, vs[0].attrs,
-                                           encoding=vs[0].encoding)
+                                           encoding=_numeric_encoding(vs[0]))
             else:
                 coords[name] = _stack(name, vs, p.dims, p.shape, sizes)
         else:
