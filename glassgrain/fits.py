@@ -29,6 +29,20 @@ with ``rho_f`` the asymptotic density and ``g`` a decreasing shape. The free vol
     law is fitted with the one amplitude ``C_Phi_c2``. Splitting it needs Phi_c from
     elsewhere (C = C_Phi_c2 / Phi_c^2). The law holds only for t > t0 (t0 is bounded
     below the first time fitted) and needs t > 0.
+    **Its optimum can lie far from the data, or nowhere.** As t0 -> 0 the law tends to a
+    straight line in ln t: with L = ln(t_1/t0), rho = rho_f - C/L + (C/L^2) x -
+    (C/L^3) x^2 + ... in x = ln(t/t_1), so rho_f and C_Phi_c2 diverge together while
+    the curve over the data stays bent by a term ~ 1/L. Data that are nearly straight
+    in ln t over their range, as the trap model's compaction from t ~ 1 is (its early
+    plateau and its late bend partly cancel), are fitted best many decades below the
+    first time: t0 ~ 1e-49 for the shipped scene's master-engine output (1e0 to 1e6
+    taps), with rho_f ~ 7, not identifiable and flagged above rho*. The optimiser
+    therefore moves ln t0 (in t0 it stalls, out of evaluations, long before), bounded
+    below by the smallest positive double. When no finite t0 beats the straight line
+    (data bent less than the law for any t0, e.g. the first 1e4 taps of a stochastic
+    run), there is no optimum: the fit is reported as not converged, with a warning
+    saying so. The law is the late-time form; fit it with ``time_range`` on late times
+    (t >= 1e3 of the shipped scene converges and is identifiable).
 
 A decreasing observable (``free_volume``, ``energy``) is fitted by the same formulas with
 a negative amplitude: the amplitude's sign is free, so ``rho_f`` is then the asymptote of
@@ -54,7 +68,9 @@ Failure is reported, never hidden:
 - ``converged`` is false if the optimiser stopped for any reason other than one of its
   convergence tests (e.g. ``max_nfev`` reached) or produced non-finite numbers; then every
   value, stderr, chi2_red and aic is nan and ``message`` says why (the last iterate is
-  kept under ``last_iterate``).
+  kept under ``last_iterate``). It is false too, with a warning, when the fit is no
+  better than a law's degenerate limit (``Law.limit``: free_volume's t0 -> 0), which the
+  optimiser can approach but never reach.
 - ``identifiable`` is false (stderr nan, values kept: they are a least-squares minimum,
   just not a unique one) when: a parameter ends on a bound of its range; the covariance
   is singular or numerically so, i.e. the smallest singular value of the column-normalised
@@ -71,7 +87,14 @@ entry point returns and ``compare``, ``format_table`` and ``write_json`` take::
      "params": {"rho_f": {"value": v, "stderr": s}, ...},
      "chi2": x, "chi2_red": x, "aic": y, "n_points": n, "dof": n - k,
      "converged": bool, "identifiable": bool, "message": str, "weighted": bool,
-     "sigma_source": str, "correlation": [[...]], "t_range": [t_min, t_max], ...}
+     "sigma_source": str, "correlation": [[...]], "t_range": [t_min, t_max],
+     "warnings": [str, ...], ...}
+
+``warnings`` lists what the numbers alone do not say: rows dropped without being asked
+(non-finite, t <= 0 for a law in ln t), data that are not monotone beyond their errors
+(every law here is monotone in t), and an asymptote outside the values the variable can
+take (a density above rho*, the random-close-packing bound). Data with fewer usable rows
+than a law has parameters plus one are refused (ValueError), never "fitted".
 """
 
 from __future__ import annotations
@@ -90,6 +113,14 @@ from .output import write_atomic
 
 SINGULAR_RATIO = 1e-7
 MAX_REL_STDERR = 1.0
+# Non-monotone data: family-wise false-alarm probability of the warning, and (without
+# sigma, data taken as exact, e.g. a master-engine curve of accuracy ~1e-6) the smallest
+# reversal reported, relative to the data's range.
+MONOTONE_ALPHA = 1e-3
+MONOTONE_RTOL = 1e-6
+# free_volume's t0 is bounded below by the smallest positive normal double: its log is
+# what the optimiser moves, and t0 = 0 is the law's degenerate limit (see the law).
+_T0_MIN = float(np.finfo(float).tiny)
 _TOL = 1e-13  # optimiser ftol = xtol = gtol: noise-free data are recovered to ~1e-10
 
 
@@ -100,7 +131,13 @@ class Law:
 
     ``shape(t, theta)`` returns g and dg/dtheta (shape (len(theta), n)); ``grid(t)``
     gives candidate thetas for the initial guess; ``bounds(t)`` the (lower, upper)
-    bounds of theta for the fitted times.
+    bounds of theta for the fitted times. The shape parameters named in ``log_params``
+    (positive, and whose optimum may lie many decades from the data's times) are
+    moved by the optimiser in their logarithm; results, bounds and errors are still
+    reported for the parameter itself. ``limit(t)``, when given, returns the columns of
+    the linear model the law tends to where its parameters diverge; a fit no better than
+    that limit has no finite optimum and is reported as not converged, ``limit_text``
+    saying why.
     """
 
     name: str
@@ -112,6 +149,9 @@ class Law:
     bounds: Callable
     needs_positive_t: bool = False
     notes: str = ""
+    log_params: tuple = ()
+    limit: Callable = None
+    limit_text: str = ""
 
     @property
     def param_names(self):
@@ -201,11 +241,13 @@ def _power_grid(t):
 
 
 def _free_volume_grid(t):
+    # t0 = t_min exp(-L): from just below the first time (L ~ 1e-8) down to the smallest
+    # positive double (a curve then barely bent over the data: the optimum of data that
+    # are nearly straight in ln t lies there, e.g. t0 ~ 1e-49 for the shipped compaction
+    # scene)
     lo = t.min()
-    if not lo > 0:
-        return []
-    return [(lo * f,) for f in np.concatenate([1.0 - np.logspace(-8, -0.3, 20),
-                                                np.logspace(-8, -0.3, 20)])]
+    longest = math.log(lo) - math.log(_T0_MIN)
+    return [(math.exp(math.log(lo) - d),) for d in np.geomspace(1e-8, longest, 60)]
 
 
 def _positive(k):
@@ -213,7 +255,7 @@ def _positive(k):
 
 
 def _free_volume_bounds(t):
-    return np.array([0.0]), np.array([t.min() * (1.0 - 1e-12)])
+    return np.array([_T0_MIN]), np.array([t.min() * (1.0 - 1e-12)])
 
 
 LAWS = {
@@ -232,7 +274,12 @@ LAWS = {
     "free_volume": Law(
         "free_volume", "rho(t) = rho_f - C_Phi_c2 / ln(t/t0)  [C_Phi_c2 = C Phi_c^2]",
         "C_Phi_c2", ("t0",), _free_volume_shape, _free_volume_grid, _free_volume_bounds,
-        needs_positive_t=True,
+        needs_positive_t=True, log_params=("t0",),
+        limit=lambda t: np.vstack([np.ones_like(t), np.log(t)]).T,
+        limit_text="the best fit is the law's limit t0 -> 0, a straight line in ln t "
+                   "(rho_f and C_Phi_c2 infinite): over their range the data bend less "
+                   "in ln t than the law does for any finite t0; fit late times only "
+                   "(time_range), where the law holds",
         notes="C and Phi_c enter only as the product C_Phi_c2 = C Phi_c^2 and cannot be "
               "separated; the law holds for t > t0 only"),
 }
@@ -255,29 +302,27 @@ def _law_names(law):
 
 
 # -- one fit ---------------------------------------------------------------------------
-def _nan_params(law, reason):
+def _nan_params(law):
     return {p: {"value": math.nan, "stderr": math.nan} for p in law.param_names}
 
 
 def _fit_one(law, t, y, sigma, weighted, sigma_source, max_nfev):
+    """One law fitted to rows that are all usable (finite, t > 0 where the law needs ln t,
+    more of them than parameters: :func:`fit_arrays` makes sure)."""
     k = len(law.param_names)
     n = t.size
     out = {"law": law.name, "formula": law.formula, "n_points": int(n), "dof": int(n - k),
-           "t_range": [float(t.min()), float(t.max())] if n else [math.nan, math.nan],
+           "t_range": [float(t.min()), float(t.max())],
            "weighted": bool(weighted), "sigma_source": sigma_source, "notes": law.notes}
 
     def fail(message, last=None, converged=False):
-        out.update(params=_nan_params(law, message), chi2=math.nan, chi2_red=math.nan,
+        out.update(params=_nan_params(law), chi2=math.nan, chi2_red=math.nan,
                    aic=math.nan, converged=converged, identifiable=False, message=message,
                    correlation=None)
         if last is not None:
             out["last_iterate"] = dict(zip(law.param_names, map(float, last)))
         return out
 
-    if law.needs_positive_t and n and t.min() <= 0:
-        return fail(f"{law.name} needs t > 0 (ln t); drop t <= 0 first")
-    if n <= k:
-        return fail(f"{n} points for {k} parameters: need more points than parameters")
     w = 1.0 / sigma
     x0 = law.initial_guess(t, y, w)
     if x0 is None:
@@ -285,35 +330,58 @@ def _fit_one(law, t, y, sigma, weighted, sigma_source, max_nfev):
     lo_th, hi_th = law.bounds(t)
     lower = np.concatenate([[-np.inf, -np.inf], lo_th])
     upper = np.concatenate([[np.inf, np.inf], hi_th])
+    # The optimiser moves z: z = ln p for the law's log_params, z = p otherwise.
+    logp = np.array([name in law.log_params for name in law.param_names])
+
+    def to_z(p):
+        return np.where(logp, np.log(np.where(logp, p, 1.0)), p)
+
+    def to_p(z):
+        return np.where(logp, np.exp(np.where(logp, z, 0.0)), z)
+
+    z_lo, z_hi = to_z(lower), to_z(upper)
     # Start strictly inside the bounds (TRF requires it).
+    margin = 1e-10 * np.maximum(1.0, np.abs(np.where(np.isfinite(z_hi), z_hi, 0.0)))
     with np.errstate(invalid="ignore"):
-        x0 = np.clip(x0, np.where(np.isfinite(lower), lower + 1e-12, lower),
-                     np.where(np.isfinite(upper), upper * (1 - 1e-10), upper))
+        z0 = np.clip(to_z(x0), np.where(np.isfinite(z_lo), z_lo + margin, z_lo),
+                     np.where(np.isfinite(z_hi), z_hi - margin, z_hi))
 
-    def resid(p):
-        return (y - law.model(t, *p)) * w
+    def resid(z):
+        return (y - law.model(t, *to_p(z))) * w
 
-    def jac(p):
-        return -law.jacobian(t, p) * w[:, None]
+    def dp_dz(z):
+        return np.where(logp, to_p(z), 1.0)
+
+    def jac(z):
+        return -law.jacobian(t, to_p(z)) * w[:, None] * dp_dz(z)
 
     with np.errstate(all="ignore"):
         try:
-            res = least_squares(resid, x0, jac=jac, bounds=(lower, upper), method="trf",
+            res = least_squares(resid, z0, jac=jac, bounds=(z_lo, z_hi), method="trf",
                                 x_scale="jac", ftol=_TOL, xtol=_TOL, gtol=_TOL,
                                 max_nfev=max_nfev)
         except (ValueError, np.linalg.LinAlgError, FloatingPointError) as e:
             return fail(f"optimiser error: {e}")
-    p = res.x
-    if res.status <= 0:
-        why = ("the maximum number of function evaluations was reached"
-               if res.status == 0 else "the optimiser reported failure")
-        return fail(f"did not converge: {why} ({res.message})", last=p)
+    p = to_p(res.x)
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(res.fun))
             and np.all(np.isfinite(res.jac))):
         return fail("did not converge: non-finite parameters, residuals or Jacobian",
                     last=p)
-
     rss = float(np.sum(res.fun ** 2))
+    if law.limit is not None:
+        # The law's limit at the edge of its range, a linear model fitted exactly: an
+        # iterate no better than it is on the way to the limit, whether the optimiser
+        # stopped there or ran out of evaluations creeping towards it.
+        a = law.limit(t) * w[:, None]
+        coef, *_ = np.linalg.lstsq(a, y * w, rcond=None)
+        if not rss < (1.0 - 1e-9) * float(np.sum((a @ coef - y * w) ** 2)):
+            why = f"did not converge: {law.limit_text}"
+            out["warnings"] = [why]
+            return fail(why, last=p)
+    if res.status <= 0:
+        why = ("the maximum number of function evaluations was reached"
+               if res.status == 0 else "the optimiser reported failure")
+        return fail(f"did not converge: {why} ({res.message})", last=p)
     dof = n - k
     if weighted:
         chi2, chi2_red, aic, scale = rss, rss / dof, rss + 2 * k, 1.0
@@ -325,7 +393,9 @@ def _fit_one(law, t, y, sigma, weighted, sigma_source, max_nfev):
     out.update(chi2=chi2, chi2_red=chi2_red, aic=float(aic), converged=True)
 
     # Covariance by SVD of the column-normalised Jacobian J = U S V^T:
-    # cov = D^-1 V S^-2 V^T D^-1 with D the column norms.
+    # cov = D^-1 V S^-2 V^T D^-1 with D the column norms. J is that of z (in p it can
+    # overflow for a t0 near 1e-300); cov_p = diag(dp/dz) cov_z diag(dp/dz), and column
+    # normalisation makes the singularity test the same in z and in p.
     j = np.asarray(res.jac, dtype=float)
     norms = np.linalg.norm(j, axis=0)
     reasons = []
@@ -346,7 +416,8 @@ def _fit_one(law, t, y, sigma, weighted, sigma_source, max_nfev):
                            f"{SINGULAR_RATIO:g}")
         else:
             cn = (vt.T / s ** 2) @ vt
-            cov = cn / np.outer(norms, norms) * scale
+            dp = dp_dz(res.x)
+            cov = cn / np.outer(norms, norms) * scale * np.outer(dp, dp)
     if cov is not None:
         se = np.sqrt(np.diag(cov))
         corr = cov / np.outer(se, se)
@@ -378,19 +449,12 @@ def _prepare(t, y, sigma):
     if t.shape != y.shape:
         raise ValueError(f"t and y differ in length ({t.size} and {y.size})")
     if sigma is None:
-        s, weighted = np.ones_like(y), False
-    else:
-        s = np.broadcast_to(np.asarray(sigma, dtype=float), y.shape).astype(float)
-        weighted = True
-        if not np.all(np.isfinite(s) & (s > 0)):
-            bad = np.flatnonzero(~(np.isfinite(s) & (s > 0)))
-            raise ValueError(f"sigma must be finite and > 0; bad at t = {t[bad][:5]}")
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
-        raise ValueError("t and y must be finite")
-    return t, y, s, weighted
+        return t, y, np.ones_like(y), False
+    s = np.broadcast_to(np.asarray(sigma, dtype=float), y.shape).astype(float)
+    return t, y, s, True
 
 
-def _select(t, y, s, time_range, positive):
+def _in_range(t, time_range):
     keep = np.ones(t.shape, bool)
     if time_range is not None:
         lo, hi = time_range
@@ -398,20 +462,121 @@ def _select(t, y, s, time_range, positive):
             keep &= t >= lo
         if hi is not None:
             keep &= t <= hi
+    return keep
+
+
+# Why rows are dropped; the first two are reported in each result's warnings (the time
+# range is the caller's own choice).
+_NONFINITE = "non-finite time or value"
+_NONPOSITIVE = "t <= 0 (a law needs ln t)"
+
+
+def _usable(t, y, time_range, positive):
+    """(rows kept, {reason: rows dropped}); each dropped row is counted under the first
+    reason that drops it: non-finite, outside the time range, t <= 0."""
+    checks = [(_NONFINITE, np.isfinite(t) & np.isfinite(y))]
+    if time_range is not None:
+        checks.append((f"outside time_range {list(time_range)}", _in_range(t, time_range)))
     if positive:
-        keep &= t > 0
-    return t[keep], y[keep], s[keep]
+        checks.append((_NONPOSITIVE, t > 0))
+    keep, drops = np.ones(t.shape, bool), {}
+    for reason, ok in checks:
+        dropped = int(np.count_nonzero(keep & ~ok))
+        if dropped:
+            drops[reason] = dropped
+        keep &= ok
+    return keep, drops
+
+
+def _rows(n, noun="row"):
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
+def _too_few(what, names, n, total, drops):
+    """The message of data that cannot support every law asked for."""
+    need = {name: len(get_law(name).param_names) + 1 for name in names}
+    short = {name: k for name, k in need.items() if n < k}
+    why = "; ".join(f"{c} {r}" for r, c in drops.items())
+    laws = ", ".join(f"{name} needs {k} (it has {k - 1} parameters)"
+                     for name, k in short.items())
+    return (f"{what}: {_rows(n, 'usable row')} of {total}"
+            + (f" (dropped: {why})" if why else "")
+            + f"; a fit needs more rows than parameters: {laws}")
+
+
+def _monotone_warning(t, y, s, weighted, sigma_dof):
+    """A warning when y(t) reverses its overall trend by more than its errors allow
+    (every law here is monotone in t), else None.
+
+    The trend is the sign of y_last - y_first; the reversal measured is the largest fall
+    against it, from the running extreme y_i to a later y_j. With sigma it is judged by
+    z = fall / sqrt(sigma_i^2 + sigma_j^2) against a Bonferroni bound over all
+    n(n-1)/2 pairs at a family-wise ``MONOTONE_ALPHA`` (normal quantile, or Student t
+    with ``sigma_dof`` degrees of freedom when sigma was estimated from replicas);
+    points of one trajectory are positively correlated, which makes the test
+    conservative. Without sigma the data are taken as exact and any fall above
+    ``MONOTONE_RTOL`` of their range is reported.
+    """
+    n = y.size
+    if n < 3:
+        return None
+    sign = 1.0 if y[-1] >= y[0] else -1.0
+    u = sign * y
+    peak = np.maximum.accumulate(u)
+    # index of the running extreme: the last position where u equals it
+    at = np.maximum.accumulate(np.where(u == peak, np.arange(n), 0))
+    fall = peak - u
+    if weighted:
+        from scipy import stats
+
+        z = fall / np.hypot(s[at], s)
+        alpha = MONOTONE_ALPHA / (n * (n - 1) / 2)
+        crit = (stats.norm.isf(alpha) if sigma_dof is None else
+                stats.t.isf(alpha, sigma_dof))
+        j = int(np.argmax(z))
+        if not z[j] > crit:
+            return None
+        size = f"{fall[j]:.3g}, {z[j]:.1f} sigma (bound {crit:.3g} sigma)"
+    else:
+        j = int(np.argmax(fall))
+        if not fall[j] > MONOTONE_RTOL * (y.max() - y.min()):
+            return None
+        size = f"{fall[j]:.3g}"
+    trend = "rise" if sign > 0 else "fall"
+    return (f"the data are not monotone: against their overall {trend} they "
+            f"{'fall' if sign > 0 else 'rise'} by {size} from t = {t[at[j]]:.4g} to "
+            f"t = {t[j]:.4g}; every law here is monotone in t")
+
+
+def _range_warning(result, y_range, what):
+    """A warning when the fitted asymptote rho_f lies outside the values y can take,
+    saying by how many stderr."""
+    lo, hi = y_range
+    v, e = result["params"]["rho_f"]["value"], result["params"]["rho_f"]["stderr"]
+    if hi is not None and v > hi:
+        side, bound, excess = "above the largest", hi, v - hi
+    elif lo is not None and v < lo:
+        side, bound, excess = "below the smallest", lo, lo - v
+    else:
+        return None      # inside, or nan (not converged)
+    by = (f"by {excess / e:.3g} stderr" + (", within its error" if excess <= 2 * e else "")
+          if math.isfinite(e) else "stderr unknown")
+    return (f"rho_f = {v:.6g} is {side} value {what} can take, {bound:.6g} ({by}): an "
+            f"impossible asymptote, the law does not describe these data as t -> inf")
 
 
 def fit_arrays(t, y, sigma, law="all", *, time_range=None, max_nfev=None,
-               sigma_source=None):
+               sigma_source=None, y_range=None, what="data", sigma_dof=None):
     """Fit compaction laws to y(t).
 
     Parameters
     ----------
     t, y : array_like
+        Rows with a non-finite t or y are dropped (and said so in each result's
+        ``warnings``).
     sigma : array_like, scalar or None
-        Absolute standard errors of y. None: unweighted fit (see the module notes).
+        Absolute standard errors of y, finite and > 0 on every usable row. None:
+        unweighted fit (see the module notes).
     law : str or list of str
         A law name (``knight``, ``stretched``, ``power``, ``free_volume``), a list, or
         ``"all"``. When several laws are fitted and one needs ln t, t <= 0 is dropped for
@@ -420,22 +585,62 @@ def fit_arrays(t, y, sigma, law="all", *, time_range=None, max_nfev=None,
         Inclusive; either end may be None.
     max_nfev : int, optional
         Cap on the optimiser's function evaluations.
+    sigma_source : str, optional
+        Where sigma comes from, stored in each result.
+    y_range : (lower, upper), optional
+        The values y can take (either may be None), e.g. ``(None, rho_star)`` for a
+        density, which cannot exceed random close packing: a fitted asymptote ``rho_f``
+        outside is listed in the result's ``warnings`` (the fit itself is not bounded,
+        so that a law that does not describe the data shows it).
+    what : str
+        How the data are named in messages (a file, a variable).
+    sigma_dof : int, optional
+        Degrees of freedom of an estimated sigma (R - 1 for the standard error over R
+        replicas), for the non-monotone test.
 
     Returns
     -------
-    dict : law name -> result (see the module docstring).
+    dict : law name -> result (see the module docstring); each result's ``warnings``
+    lists what the numbers alone do not say: dropped rows, non-monotone data, an
+    asymptote outside ``y_range``.
+
+    Raises
+    ------
+    ValueError
+        Fewer usable rows than some law needs (more than its parameters), naming
+        ``what``, the rows usable and dropped, and what each law needs; a bad sigma.
     """
     t, y, s, weighted = _prepare(t, y, sigma)
     names = _law_names(law)
     positive = any(get_law(n).needs_positive_t for n in names)
-    t, y, s = _select(t, y, s, time_range, positive)
+    keep, drops = _usable(t, y, time_range, positive)
+    n = int(np.count_nonzero(keep))
+    if any(n <= len(get_law(name).param_names) for name in names):
+        raise ValueError(_too_few(what, names, n, t.size, drops))
+    total = t.size
+    t, y, s = t[keep], y[keep], s[keep]
     src = sigma_source or ("given" if weighted else "none: unweighted fit, chi2_red not "
                                                     "meaningful, stderr from residuals")
-    return {n: _fit_one(get_law(n), t, y, s, weighted, src, max_nfev) for n in names}
+    bad = ~(np.isfinite(s) & (s > 0))
+    if weighted and bad.any():
+        raise ValueError(f"{what}: sigma ({src}) must be finite and > 0 on every usable "
+                         f"row; it is not at t = {t[bad][:5]} (restrict time_range or "
+                         f"give sigma)")
+    shared = [f"{_rows(drops[r])} of {total} dropped: {r}"
+              for r in (_NONFINITE, _NONPOSITIVE) if r in drops]
+    monotone = _monotone_warning(t, y, s, weighted, sigma_dof)
+    shared += [monotone] if monotone else []
+    results = {}
+    for name in names:
+        res = _fit_one(get_law(name), t, y, s, weighted, src, max_nfev)
+        bound = _range_warning(res, y_range, what) if y_range is not None else None
+        res["warnings"] = shared + res.pop("warnings", []) + ([bound] if bound else [])
+        results[name] = res
+    return results
 
 
 def fit_dataset(ds, var="density", law="all", time_range=None, *, sigma=None,
-                max_nfev=None):
+                max_nfev=None, y_range=None):
     """Fit compaction laws to one variable of a glassgrain Dataset.
 
     A stochastic Dataset (dims ``replica``, ``time``) is averaged over replicas; sigma is
@@ -449,6 +654,17 @@ def fit_dataset(ds, var="density", law="all", time_range=None, *, sigma=None,
 
     A master-engine Dataset (no ``replica`` dim) has no noise: it is fitted unweighted
     (chi2_red nan) unless ``sigma`` is given.
+
+    Output times where the variable is not finite (after the end of a triggered
+    protocol; in any replica) are dropped and said so in the ``warnings``; too few usable
+    rows raise a ValueError naming the variable (see :func:`fit_arrays`).
+
+    ``y_range`` (see :func:`fit_arrays`) defaults to the variable's CF ``valid_min`` and
+    ``valid_max`` attributes, else to what the trap model's granular family defines:
+    ``density`` = rho_star - <phi> cannot exceed the random-close-packing density
+    ``rho_star`` (attribute ``model_rho_star``; notes, "Non exponential relaxation":
+    rho* is the largest density a tapping experiment can reach) and ``free_volume`` =
+    <phi> cannot be negative.
     """
     if var not in ds:
         raise ValueError(f"Dataset has no variable {var!r}; it has {sorted(ds.data_vars)}")
@@ -467,23 +683,32 @@ def fit_dataset(ds, var="density", law="all", time_range=None, *, sigma=None,
                              f"needs >= 2 (or pass sigma=)")
         y = vals.mean(axis=0)
         sig = vals.std(axis=0, ddof=1) / math.sqrt(r)
-        if np.any(sig <= 0):
-            raise ValueError(f"replicas of {var!r} agree exactly at t = "
-                             f"{t[sig <= 0][:5]}: zero standard error; restrict "
-                             f"time_range or pass sigma=")
         src = f"standard error of the mean over {r} replicas"
+        dof = r - 1
         if r >= 3:
             jack = vals
     else:
         y = np.asarray(da.mean("replica").values if "replica" in da.dims else da.values,
                        dtype=float)
-        sig = sigma
-        src = None
+        sig, src, dof = sigma, None, None
     results = fit_arrays(t, y, sig, law, time_range=time_range, max_nfev=max_nfev,
-                         sigma_source=src)
+                         sigma_source=src, what=f"variable {var!r}", sigma_dof=dof,
+                         y_range=_physical_range(ds, var) if y_range is None else y_range)
     if jack is not None:
         _add_jackknife(results, t, jack, law, time_range, max_nfev)
     return results
+
+
+def _physical_range(ds, var):
+    """(lower, upper) of the values ``var`` can take (see :func:`fit_dataset`)."""
+    attrs = ds[var].attrs
+    if "valid_min" in attrs or "valid_max" in attrs:
+        return attrs.get("valid_min"), attrs.get("valid_max")
+    if var == "density" and "model_rho_star" in ds.attrs:
+        return None, float(ds.attrs["model_rho_star"])
+    if var == "free_volume":
+        return 0.0, None
+    return None
 
 
 def _add_jackknife(results, t, vals, law, time_range, max_nfev):
@@ -558,13 +783,14 @@ def _is_number(s):
         return False
 
 
-def fit_csv(path, law="all", time_range=None, *, max_nfev=None):
+def fit_csv(path, law="all", time_range=None, *, max_nfev=None, y_range=None):
     """Fit laws to a CSV file (see ``read_csv``); without a ``sigma`` column the fit is
-    unweighted."""
+    unweighted. ``y_range``: the values the density can take (``(None, rho_star)``), see
+    :func:`fit_arrays`; a CSV does not say it."""
     t, y, s = read_csv(path)
     src = f"sigma column of {os.fspath(path)}" if s is not None else None
     return fit_arrays(t, y, s, law, time_range=time_range, max_nfev=max_nfev,
-                      sigma_source=src)
+                      sigma_source=src, what=os.fspath(path), y_range=y_range)
 
 
 # -- comparison and output -------------------------------------------------------------
@@ -608,8 +834,8 @@ def _fmt(v, e):
 
 
 def format_table(results):
-    """Plain-text table: each law's parameters ± stderr, chi2_red, AIC, status; then
-    the AIC ranking."""
+    """Plain-text table: each law's parameters ± stderr, chi2_red, AIC, status and
+    warnings; then the AIC ranking."""
     lines = []
     for name, r in results.items():
         lines.append(f"{name}: {r['formula']}")
@@ -621,6 +847,8 @@ def format_table(results):
         if r["converged"] and not r["identifiable"]:
             status += ", NOT IDENTIFIABLE"
         lines.append(f"    {status}: {r['message']}")
+        # (a warning that is the status message already is not printed twice)
+        lines.extend(f"    WARNING: {w}" for w in r["warnings"] if w not in r["message"])
     try:
         ranking = compare(results)
     except ValueError as e:

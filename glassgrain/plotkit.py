@@ -13,6 +13,9 @@ never a model's own variables.
   variable (replica, step).
 - ``long_name`` and ``units`` of each variable; the global ``title``, ``scene_name``,
   ``engine`` and ``scene`` (the scene as TOML text).
+- a sweep (:mod:`glassgrain.ensemble`): ``attrs["sweep_dims"]`` names its leading
+  dimensions, one per swept key, each with a coordinate whose ``parameter`` attribute is
+  the key; one swept point of it keeps those coordinates as scalars.
 
 Every figure is built on :class:`matplotlib.figure.Figure` (no pyplot, no global state).
 Problems a user can cause raise :class:`glassgrain.errors.PlotError` naming the Dataset.
@@ -31,6 +34,11 @@ from .errors import PlotError
 
 # Thin per-replica lines are drawn under the band when there are at most this many.
 FEW_REPLICAS = 8
+# What the lines and bands of :func:`band` are, said in every figure that draws them: the
+# spread of single replicas, which does not shrink with more of them (the standard error
+# of the mean is std / sqrt(replicas)).
+BANDS = ("lines: replica mean; bands: spread across replicas (mean $\\pm$ std, not the "
+         "standard error)")
 # A variable with dimensions besides replica and time (single trajectories) is drawn as
 # this many lines at most, so that a large request stays readable.
 MAX_LINES = 20
@@ -79,8 +87,29 @@ def scene_table(ds):
 
 
 def run_name(ds, name):
-    """How a run is told apart in a legend: its scene name, else its file."""
-    return str(ds.attrs.get("scene_name", name))
+    """How a run is told apart in a legend: its scene name, else its file; one point of a
+    sweep adds its swept values."""
+    base = str(ds.attrs.get("scene_name", name))
+    swept = swept_values(ds)
+    return f"{base} [{swept}]" if swept else base
+
+
+def sweep_dims(ds):
+    """The sweep dimensions of a Dataset (``attrs["sweep_dims"]``), () for a single run."""
+    return tuple(str(ds.attrs.get("sweep_dims", "")).split())
+
+
+def value_text(v):
+    """A swept value as text: numbers in %g, anything else as it is."""
+    v = v.item() if isinstance(v, np.generic) else v
+    return f"{v:g}" if isinstance(v, (int, float)) and not isinstance(v, bool) else str(v)
+
+
+def swept_values(ds):
+    """"key=value, ..." of the scalar swept coordinates of one point of a sweep ("" for
+    anything else)."""
+    return ", ".join(f"{c.attrs['parameter']}={value_text(c.values[()])}"
+                     for c in ds.coords.values() if c.ndim == 0 and "parameter" in c.attrs)
 
 
 def per_replica(da):
@@ -160,17 +189,24 @@ def engine_line(ds, each=None):
     if n is None:
         return f"{eng} engine"
     size = f" x {each}" if each else ""
-    return (f"{eng} engine, {n} replicas{size}; lines: replica mean, bands: mean "
-            f"$\\pm$ std across replicas")
+    return f"{eng} engine, {n} replicas{size}; {BANDS}"
+
+
+def runs_line(items):
+    """The subtitle of a figure of several runs: their names, and what its bands are
+    when a run has replicas."""
+    names = ", ".join(run_name(ds, name) for ds, name in items)
+    bands = any("replica" in ds.dims for ds, _ in items)
+    return f"{len(items)} runs: {names}" + (f"\n{BANDS}" if bands else "")
 
 
 def title(fig, ds, sub=None):
-    """The figure's title: the run's title, wrapped to the figure's width, over ``sub``
-    (default: :func:`engine_line`)."""
+    """The figure's title: the run's title over ``sub`` (default: :func:`engine_line`),
+    each line wrapped to the figure's width."""
     text = ds.attrs.get("title", ds.attrs.get("scene_name", ""))
     width = max(40, min(90, int(11 * fig.get_figwidth())))    # ~11 characters per inch
-    fig.suptitle(f"{textwrap.fill(str(text), width)}\n"
-                 f"{engine_line(ds) if sub is None else sub}", fontsize=11)
+    lines = [str(text)] + str(engine_line(ds) if sub is None else sub).split("\n")
+    fig.suptitle("\n".join(textwrap.fill(line, width) for line in lines), fontsize=11)
 
 
 # -- scales, colours -----------------------------------------------------------------------
@@ -195,6 +231,15 @@ def maybe_log_y(ax, y):
     y = np.asarray(y, dtype=float)
     if lo is not None and np.all(y[np.isfinite(y)] > 0) and hi / lo > 100:
         ax.set_yscale("log")
+
+
+def log_safe(y):
+    """``y`` as floats with the values <= 0 as nan, for a log axis: an empty bin has no
+    height to draw there (unmasked, matplotlib clips it to the bottom of the axes and
+    draws a cliff down to it)."""
+    y = np.array(y, dtype=float)
+    y[~(y > 0)] = np.nan
+    return y
 
 
 def cmap(name):
@@ -300,7 +345,8 @@ def step_lines(axes, ds, logx):
         drawn = True
 
 
-def drive_panel(ax, ds, logx, *, ylabel=None, xlabel=None, drive=None, where="post"):
+def drive_panel(ax, ds, logx, *, ylabel=None, xlabel=None, drive=None, where="post",
+                color="k"):
     """The drive against ``time`` as a step plot.
 
     Parameters
@@ -315,17 +361,22 @@ def drive_panel(ax, ds, logx, *, ylabel=None, xlabel=None, drive=None, where="po
         By default the ``drive`` coordinate: in force at each output time, held until
         the next (``where="post"``); ``where="pre"`` draws each value over the interval
         that ends at its output (stair-end outputs).
+    color : matplotlib colour
+        Of this run's steps (several runs in one panel: their colours elsewhere).
     """
     drive = per_replica(ds["drive"]) if drive is None else np.atleast_2d(drive)
     t = np.broadcast_to(ds["time"].values, drive.shape)
     for r in range(drive.shape[0]):
-        ax.step(t[r], drive[r], where=where, color="k", lw=1.2 if r == 0 else 0.6,
-                alpha=1.0 if r == 0 else 0.5)
+        ax.step(t[r], drive[r], where=where, color=color, lw=1.2 if r == 0 else 0.6,
+                alpha=1.0 if r == 0 else 0.5, gid="drive")
     ax.set_ylabel(textwrap.fill(label(ds["drive"]) if ylabel is None else ylabel, 18))
     ax.set_xlabel(time_label(ds) if xlabel is None else xlabel)
     if logx:
         ax.set_xscale("log")
-    lo, hi = np.nanmin(drive), np.nanmax(drive)
+    # limits from every run's drive drawn in this panel so far, not this run's alone
+    drawn = np.concatenate([np.asarray(ln.get_ydata(), dtype=float)
+                            for ln in ax.get_lines() if ln.get_gid() == "drive"])
+    lo, hi = np.nanmin(drawn), np.nanmax(drawn)
     pad = 0.1 * (hi - lo) if hi > lo else 0.1 * abs(hi) + 0.1
     ax.set_ylim(lo - pad, hi + pad)
     ax.grid(alpha=0.3)

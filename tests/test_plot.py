@@ -21,7 +21,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import FancyArrowPatch  # noqa: E402
 
 import glassgrain  # noqa: E402
-from glassgrain import plot, registry  # noqa: E402
+from glassgrain import plot, plotkit, registry  # noqa: E402
 from glassgrain.errors import OutputError, OutputExistsError, PlotError  # noqa: E402
 from glassgrain.models import trap_figures  # noqa: E402
 
@@ -129,6 +129,9 @@ def test_every_scene_gives_a_drawn_figure(path, engine, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]   # no temp left
     for ax in fig.axes:
         assert ax.get_ylabel(), f"{path.stem}: an axes without a y label"
+    # what the bands are (spread, not standard error) is said wherever they are drawn
+    if "replica" in ds.dims:
+        assert plotkit.BANDS in fig.get_suptitle().replace("\n", " ")
 
 
 @pytest.mark.parametrize("path", PROTOCOLS, ids=IDS)
@@ -389,6 +392,39 @@ def test_kovacs_reference_is_read_from_the_equilibrium_the_engine_wrote():
     np.testing.assert_allclose(y_shifted, y - 0.25)
 
 
+def _drive_axes(fig):
+    return next(ax for ax in fig.axes if "since the protocol start" in ax.get_xlabel())
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_kovacs_drive_panel_shows_the_quench(engine):
+    """The outputs count from the switch (times.from_step = 1), so the drive panel is on
+    the time since the protocol start: T0 = 3 (the initial equilibrium) quenched to
+    T1 = 1.2 at t = 0, held until each replica's switch, then T2 = 1.6."""
+    ds = dataset("kovacs_glass", engine)
+    ax = _drive_axes(plot.figure(ds))
+    assert ax.get_xscale() == "log"
+    starts = plotkit.per_replica(ds["step_start"])[:, 1]
+    steps = [ln for ln in ax.get_lines() if ln.get_drawstyle() == "steps-post"]
+    assert len(steps) == len(starts)
+    for ln, switch in zip(steps, starts):
+        x, y = ln.get_xdata(), ln.get_ydata()
+        np.testing.assert_allclose(y, [1.2, 1.6, 1.6])
+        assert x[0] < switch == pytest.approx(x[1]) and x[2] >= switch
+    (arrow,) = [a for a in ax.texts if getattr(a, "arrow_patch", None) is not None]
+    assert arrow.xy[1] == 1.2 and arrow.xyann[1] == 3.0
+    assert any("quench at t = 0" in t.get_text() and "= 3" in t.get_text()
+               for t in ax.texts)
+    lo, hi = ax.get_ylim()
+    assert lo < 1.2 and hi > 3.0
+
+
+def test_kovacs_from_the_prior_says_where_it_starts():
+    ax = _drive_axes(plot.figure(dataset("kovacs_granular", "master")))
+    assert any("from the prior state" in t.get_text() for t in ax.texts)
+    assert not [a for a in ax.texts if getattr(a, "arrow_patch", None) is not None]
+
+
 def test_kovacs_without_an_equilibrium_departs_from_the_switching_value():
     ds = dataset("kovacs_granular", "master")
     assert np.all(np.isnan(ds["equilibrium_density"].values))
@@ -502,5 +538,178 @@ def test_statics_figure_labels_every_axis_and_draws_the_stated_reference_law(tmp
     np.testing.assert_allclose(dashed[0].get_ydata(), stats.gamma.pdf(u, 2, scale=0.5))
     pdf_ax = statics([(without, "flat")]).axes[0]
     assert not [ln for ln in pdf_ax.get_lines() if ln.get_linestyle() == "--"]
+    # on the log axis an empty bin is masked (a gap), never drawn at the axis' bottom
+    pdf_ax = statics([(with_law, "flat")]).axes[0]
+    assert pdf_ax.get_yscale() == "log"
+    for i, ln in enumerate(pdf_ax.get_lines()[:ds.sizes["pdf_depth"]]):
+        values = ds["weight_pdf"].isel(pdf_depth=i).values
+        y = np.asarray(ln.get_ydata(), dtype=float)
+        assert (values == 0).any()
+        np.testing.assert_array_equal(np.isnan(y), values <= 0)
+        np.testing.assert_allclose(y[values > 0], values[values > 0])
     with pytest.raises(PlotError, match="takes one Dataset"):
         statics([(ds, "a"), (ds, "b")])
+
+
+def test_statics_moments_are_reduced_and_compared_with_the_stated_law():
+    """<w^n>/<w>^n against depth; for the flat q-model's Gamma(2) law of u = w/<w>
+    (scale 1/2) the reference values are s^n Gamma(2 + n)/Gamma(2) = 1.5 and 3."""
+    from glassgrain.models.statics_figures import statics
+
+    ds = _qmodel_flat()
+    ax = next(a for a in statics([(ds, "flat")]).axes if "moment" in a.get_ylabel())
+    assert "reduced moment" in ax.get_ylabel() and "depth" in ax.get_xlabel()
+    curves = [ln for ln in ax.get_lines() if ln.get_linestyle() == "-"]
+    mean = ds["weight_mean"].values
+    np.testing.assert_allclose(mean, ds["depth"].values)          # <w> = depth w0
+    for ln, n in zip(curves, ds["order"].values):
+        np.testing.assert_allclose(ln.get_ydata(),
+                                   ds["weight_moment"].sel(order=n).values / mean ** n)
+    refs = sorted(ln.get_ydata()[0] for ln in ax.get_lines() if ln.get_linestyle() == "--")
+    np.testing.assert_allclose(refs, [1.5, 3.0])
+    # without weight_mean, <w> is depth * w0 (exact): the same curves
+    alone = ds.drop_vars("weight_mean")
+    ax2 = next(a for a in statics([(alone, "flat")]).axes if "moment" in a.get_ylabel())
+    for a, b in zip(curves, [ln for ln in ax2.get_lines() if ln.get_linestyle() == "-"]):
+        np.testing.assert_allclose(a.get_ydata(), b.get_ydata())
+
+
+def test_qmodel_response_figure_labels_every_axis(tmp_path):
+    ds = glassgrain.run(ROOT / "protocols" / "qmodel_response.toml",
+                        overrides={"run.samples": 4, "model.width": 64, "model.depth": 64})
+    fig = plot.figure(ds)
+    assert_not_blank(plot.save(fig, tmp_path / "response.png", dpi=DPI))
+    assert len(fig.axes) == 2
+    for ax in fig.axes:
+        assert ax.get_xlabel() and ax.get_ylabel() and ax.get_title()
+    assert "response" in fig.axes[1].get_ylabel() and "x" in fig.axes[1].get_xlabel()
+
+
+# -- sweeps ----------------------------------------------------------------------------
+
+GAMMAS = (0.7, 1.0, 2.0)
+SMALL = {"protocol[0].duration": 1.0e4, "run.times": {"log": [1.0, 1.0e4, 31]}}
+
+
+def _sweep(engine, values=GAMMAS, **kwargs):
+    """The compaction scene swept over the tap intensity (cached across tests)."""
+    key = ("sweep", engine, tuple(values), tuple(sorted(kwargs)))
+    if key not in _CACHE:
+        scene = glassgrain.load_scene(ROOT / "protocols" / "compaction_granular.toml")
+        _CACHE[key] = glassgrain.sweep(scene, {"protocol[0].Gamma": list(values)},
+                                       engine=engine, overrides=SMALL, **kwargs)
+    return _CACHE[key]
+
+
+def _family(fig, ds):
+    """The panels of the sweep figure drawn against time, by their y label."""
+    return [ax for ax in fig.axes if "number of taps" in ax.get_xlabel()
+            and ax.get_label() != "<colorbar>"]
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_sweep_is_drawn_as_a_family_of_curves(engine, tmp_path):
+    kwargs = {"replicas": 3, "subsystems": 500, "seed": 5} if engine == "stochastic" else {}
+    ds = _sweep(engine, **kwargs)
+    dim = ds.attrs["sweep_dims"]
+    assert plot.default_kind(ds) == "sweep"
+    path = tmp_path / "sweep.nc"
+    glassgrain.write_netcdf(ds, path)
+    out = plot.main([path], tmp_path / "sweep.png")            # what glassgrain plot does
+    assert_not_blank(out)
+    fig = plot.figure(ds)
+    family = _family(fig, ds)
+    series = [v for v in ds.data_vars if ds[v].dims[-1] == "time"]
+    assert len(family) == len(series) == 3                  # density, free volume, activity
+    for ax in fig.axes:
+        assert ax.get_xlabel() and ax.get_ylabel(), ax.get_title()
+    # one mean curve per swept value, in the legend by its value, drawn from its data
+    ax = family[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == [f"protocol[0].Gamma={g:g}" for g in GAMMAS]
+    means = [ln for ln in ax.get_lines() if ln.get_label() in labels]
+    var = next(v for v in series if ds[v].attrs["long_name"].split()[0]
+               in ax.get_ylabel())
+    for j, ln in enumerate(means):
+        np.testing.assert_allclose(ln.get_xdata(), ds["time"].values)
+        expected = ds[var].isel({dim: j})
+        if "replica" in expected.dims:
+            expected = expected.mean("replica")
+        np.testing.assert_allclose(ln.get_ydata(), expected.values)
+    if engine == "stochastic":
+        assert ax.collections, "no replica band"
+        assert plotkit.BANDS in fig.get_suptitle().replace("\n", " ")
+    # the histogram (along time and bin): one panel per swept value, titled by it
+    panels = [a for a in fig.axes if a.get_title().startswith("protocol[0].Gamma=")]
+    assert [a.get_title() for a in panels] == labels
+    assert all(ds["bin"].attrs["long_name"] in a.get_xlabel() for a in panels)
+
+
+def test_a_sweep_of_many_values_gets_a_colour_bar():
+    values = (0.5, 0.7, 1.0, 1.4, 2.0, 3.0, 4.0)
+    assert len(values) > max(plot.FEW_SWEPT, plot.MAX_PANELS)
+    ds = _sweep("master", values)
+    fig = plot.figure(ds)
+    bars = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
+    assert len(bars) == 1 and "protocol[0].Gamma" in bars[0].get_ylabel()
+    family = _family(fig, ds)
+    assert len(family) == 3 and all(ax.get_legend() is None for ax in family)
+    # the bar spans the swept values, one curve per value
+    np.testing.assert_allclose(bars[0].get_ylim(), (min(values), max(values)))
+    assert len(family[0].get_lines()) == len(values)
+    assert len({ln.get_color() for ln in family[0].get_lines()}) == len(values)
+    # too many points for a panel each: the histogram is not drawn, and the title says so
+    assert not any(ax.get_title().startswith("protocol") for ax in fig.axes)
+    assert "not drawn: histogram" in fig.get_suptitle()
+
+
+def test_a_model_figure_of_a_sweep_draws_each_point_as_its_run():
+    ds = _sweep("master")
+    points = plot.sweep_points(ds, "s.nc")
+    assert len(points) == len(GAMMAS)
+    for (point, name), g in zip(points, GAMMAS):
+        assert "sweep_dims" not in point.attrs and "task_scene" not in point
+        # the task's own scene, where a model figure reads protocol values
+        assert tomllib.loads(point.attrs["scene"])["protocol"][0]["Gamma"] == g
+        assert name == f"s.nc [protocol[0].Gamma={g:g}]"
+        np.testing.assert_allclose(point["drive"].values, g)
+    fig = plot.figure(ds, kind="compaction")
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert [s for s in labels if "Gamma=" in s] == [
+        f"compaction-granular [protocol[0].Gamma={g:g}]" for g in GAMMAS]
+    # each run's drive in its own colour, all inside the panel
+    drive = next(ax for ax in fig.axes if "tap intensity" in ax.get_ylabel())
+    steps = [ln for ln in drive.get_lines() if ln.get_gid() == "drive"]
+    assert [ln.get_color() for ln in steps] == ["C0", "C1", "C2"]
+    lo, hi = drive.get_ylim()
+    assert lo < min(GAMMAS) and hi > max(GAMMAS)
+
+
+def test_a_sweep_and_a_single_run_are_not_one_sweep_figure():
+    with pytest.raises(PlotError, match="is a single run"):
+        plot.figure([_sweep("master"), dataset("compaction_granular", "master")])
+    with pytest.raises(PlotError, match="at most 1"):
+        plot.figure([_sweep("master"), _sweep("master")], kind="sweep")
+    with pytest.raises(PlotError, match="is a single run"):
+        plot.figure(dataset("compaction_granular", "master"), kind="sweep")
+
+
+def test_a_qmodel_sweep_is_drawn_against_depth(tmp_path):
+    scene = glassgrain.load_scene(ROOT / "protocols" / "qmodel_flat.toml")
+    ds = glassgrain.sweep(scene, {"model.neighbours": [2, 3]},
+                          overrides={"run.samples": 2, "model.width": 64,
+                                     "model.depth": 64,
+                                     "run.observables[0].depths": [16, 64]})
+    fig = plot.figure(ds)
+    assert_not_blank(plot.save(fig, tmp_path / "q.png", dpi=DPI))
+    for ax in fig.axes:
+        assert ax.get_xlabel() and ax.get_ylabel()
+    mean_ax = next(ax for ax in fig.axes if "mean weight" in ax.get_ylabel())
+    assert "depth" in mean_ax.get_xlabel()
+    assert [t.get_text() for t in mean_ax.get_legend().get_texts()] == [
+        "model.neighbours=2", "model.neighbours=3"]
+    # the moments (along depth and order): a panel per point, a curve per order
+    moments = [ax for ax in fig.axes if "moment" in ax.get_ylabel()]
+    assert [ax.get_title() for ax in moments] == ["model.neighbours=2",
+                                                  "model.neighbours=3"]
+    assert all("depth" in ax.get_xlabel() and len(ax.get_lines()) == 2 for ax in moments)

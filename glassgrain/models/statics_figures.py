@@ -7,7 +7,11 @@
   (``reference_law = "gamma"``, ``reference_law_shape = N`` and ``reference_law_scale``,
   1/N by default: the Gamma(N) law of mean 1 that the flat q-model approaches, notes
   "The Scalar Model I"); none when it states none;
-- moments, centroid wandering, participation and response width against depth (log axes);
+- the reduced moments <w^n>/<w>^n against depth (log depth), with the reference law's
+  s^n Gamma(N + n)/Gamma(N) when one is stated: they level off at the law's value where
+  the distribution of u = w / <w> has converged (raw moments grow as depth^n and hide
+  it);
+- centroid wandering, participation and response width against depth (log axes);
 - the disorder-averaged response to a point overload at a few depths;
 - the weight profile under a pile, with its analytic solution when written.
 
@@ -27,7 +31,8 @@ from ..errors import PlotError
 # Panels in drawing order, each with the variables that call for it.
 PANELS = {
     "pdf": ("weight_pdf",),
-    "depth": ("weight_moment", "centroid_var", "participation", "response_width"),
+    "moments": ("weight_moment",),
+    "depth": ("centroid_var", "participation", "response_width"),
     "response": ("response_mean",),
     "profile": ("profile",),
 }
@@ -71,13 +76,13 @@ def _pdf(ax, ds):
     u = ds[bins].values
     cmap = kit.cmap("viridis")
     for i, d in enumerate(ds[depths].values):
-        ax.plot(u, pdf.isel({depths: i}).values, "o-", ms=3,
+        # on the log axis an empty bin is a gap, not a cliff to the bottom
+        ax.plot(u, kit.log_safe(pdf.isel({depths: i}).values), "o-", ms=3,
                 color=cmap(i / max(ds.sizes[depths] - 1, 1) * 0.9), label=f"depth {d:g}")
-    if ds.attrs.get("reference_law") == "gamma":
+    law = _gamma_law(ds)
+    if law is not None:
         from scipy import stats
-        n = float(ds.attrs["reference_law_shape"])
-        # the law of u = w / <w> has mean 1: scale 1/N unless the engine says otherwise
-        scale = float(ds.attrs.get("reference_law_scale", 1.0 / n))
+        n, scale = law
         ax.plot(u, stats.gamma.pdf(u, n, scale=scale), "k--",
                 label=f"reference: Gamma law, shape {n:g}, scale {scale:.3g}")
     ax.set_yscale("log")
@@ -89,21 +94,49 @@ def _pdf(ax, ds):
     ax.set_title("weight distribution", fontsize=10)
 
 
+def _gamma_law(ds):
+    """(shape N, scale s) of the Gamma law the engine states for u = w / <w>, or None."""
+    if ds.attrs.get("reference_law") != "gamma":
+        return None
+    n = float(ds.attrs["reference_law_shape"])
+    # the law of u = w / <w> has mean 1: scale 1/N unless the engine says otherwise
+    return n, float(ds.attrs.get("reference_law_scale", 1.0 / n))
+
+
+def _moments(ax, ds):
+    """<w^n>/<w>^n against depth, one curve per order; <w> is ``weight_mean`` when
+    written, else depth * w0, which it is exactly (each grain passes all its weight
+    down: a row at depth j carries j w0 per site; notes, eq. liudiscret)."""
+    m = ds["weight_moment"]
+    depth, order = m.dims
+    mean = (ds["weight_mean"].values if "weight_mean" in ds.data_vars else
+            ds[depth].values * float(ds.attrs["w0"]))
+    cmap = kit.cmap("viridis")
+    law = _gamma_law(ds)
+    for k, n in enumerate(ds[order].values):
+        color = cmap(0.9 * k / max(ds.sizes[order] - 1, 1))
+        ax.plot(ds[depth].values, m.isel({order: k}).values / mean ** n, color=color,
+                label=f"n = {n:g}")
+        if law is not None:
+            from scipy.special import gammaln
+            shape, scale = law
+            ref = scale ** n * np.exp(gammaln(shape + n) - gammaln(shape))
+            ax.axhline(ref, color=color, ls="--", lw=1,
+                       label=f"Gamma law (shape {shape:g}): {ref:.3g}")
+    ax.set_xscale("log")
+    ax.set_xlabel(kit.label(ds[depth], 40))
+    ax.set_ylabel("reduced moment $\\langle w^n\\rangle / \\langle w\\rangle^n$ "
+                  "(dimensionless)")
+    ax.set_title("reduced moments against depth", fontsize=10)
+
+
 def _against_depth(ax, ds):
     drawn = []
     for v in PANELS["depth"]:
         if v not in ds.data_vars:
             continue
         da = ds[v]
-        depth = da.dims[0]
-        others = [d for d in da.dims if d != depth]
-        if others:
-            # one curve per moment order (or other second dimension)
-            for k, value in enumerate(ds[others[0]].values):
-                ax.plot(ds[depth].values, da.isel({others[0]: k}).values,
-                        label=f"{v.replace('_', ' ')}, {others[0]} {value:g}")
-        else:
-            ax.plot(ds[depth].values, da.values, label=v.replace("_", " "))
+        ax.plot(ds[da.dims[0]].values, da.values, label=v.replace("_", " "))
         drawn.append(da)
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -148,4 +181,5 @@ def _profile(ax, ds):
     ax.set_title("weight under the pile", fontsize=10)
 
 
-_DRAW = {"pdf": _pdf, "depth": _against_depth, "response": _response, "profile": _profile}
+_DRAW = {"pdf": _pdf, "moments": _moments, "depth": _against_depth, "response": _response,
+         "profile": _profile}

@@ -2,12 +2,12 @@
 
 Each takes a list of (Dataset, name) pairs and returns a matplotlib Figure. They read
 what the engines write (:mod:`glassgrain.models.trap_run`): the observables, the
-``time``/``drive``/``step`` coordinates, ``step_start``, the ``equilibrium_<mean>``
-coordinates along ``step`` (each family mean's equilibrium value at each basic step's
-drive, nan where there is none), and the global attributes ``drive_name``,
-``time_name``, ``state_name``, ``model_<parameter>`` and ``subsystems``; the scene text
-only for protocol values nothing else holds (a trigger's observable and value, the
-amplitudes of a jump).
+``time``/``drive``/``step_index`` coordinates (``step_index`` NaN after the protocol's
+end), ``step_start``, the ``equilibrium_<mean>`` coordinates along the dimension ``step``
+(each family mean's equilibrium value at each basic step's drive, nan where there is
+none), and the global attributes ``drive_name``, ``time_name``, ``state_name``,
+``model_<parameter>`` and ``subsystems``; the scene text only for protocol values nothing
+else holds (a trigger's observable and value, the amplitudes of a jump).
 
 ``compaction``
     Each observable against time (log axis when the times span decades), replicas as a
@@ -148,21 +148,25 @@ def compaction(items):
     axes = [fig.add_subplot(grid[0, 0])]
     axes += [fig.add_subplot(grid[i, 0], sharex=axes[0]) for i in range(1, n_rows)]
     logx = kit.series_panels(axes[:-1], items, names)
-    for ds, _ in items:
-        _drive_panel(axes[-1], ds, logx)
+    for j, (ds, _) in enumerate(items):
+        _drive_panel(axes[-1], ds, logx, color="k" if len(items) == 1 else f"C{j}")
     kit.step_lines(axes[-1:], ds0, logx)
     if hist:
-        _histogram_panel(fig.add_subplot(grid[:, 1]), *hist[0])
-    kit.title(fig, ds0, _engine_line(ds0) if len(items) == 1 else
-              f"{len(items)} runs: " + ", ".join(kit.run_name(d, n) for d, n in items))
+        ax_h = fig.add_subplot(grid[:, 1])
+        _histogram_panel(ax_h, *hist[0])
+        if len(items) > 1:
+            ax_h.set_title(f"{kit.run_name(*hist[0])}: distribution at a few output times",
+                           fontsize=9)
+    kit.title(fig, ds0, _engine_line(ds0) if len(items) == 1 else kit.runs_line(items))
     return fig
 
 
 def _histogram_panel(ax, ds, name, n_curves=5):
     """The distribution of the state variable at a few output times (log-spaced)."""
-    kit.require(ds, name, "histogram", variables=["histogram", "bin_lower", "bin_upper"])
+    kit.require(ds, name, "histogram", variables=["histogram", "bin_bounds"])
     h = kit.per_replica(ds["histogram"])                    # (replica, time, bin)
-    edges = np.append(ds["bin_lower"].values, ds["bin_upper"].values[-1])
+    bounds = ds["bin_bounds"].values                        # (bin, 2): lower, upper
+    edges = np.append(bounds[:, 0], bounds[-1, 1])
     width = np.diff(edges)
     t = ds["time"].values
     ok = np.nonzero(np.all(np.isfinite(h), axis=(0, 2)))[0]
@@ -205,10 +209,10 @@ def _kovacs_target(ds, name):
     trigger's switching value ``reaches``.
     """
     obs, reaches = _observable(ds), _trigger(ds)[1]
-    kit.require(ds, name, "kovacs", variables=[obs, "step_start", "drive", "step"],
+    kit.require(ds, name, "kovacs", variables=[obs, "step_start", "drive", "step_index"],
                 steps=2)
     last = ds.sizes["step"] - 1
-    drive_v, step_v = kit.per_replica(ds["drive"]), kit.per_replica(ds["step"])
+    drive_v, step_v = kit.per_replica(ds["drive"]), kit.per_replica(ds["step_index"])
     after = drive_v[step_v == last]
     if after.size == 0:
         raise PlotError(name, "", f"the kovacs figure needs output times after the switch "
@@ -231,12 +235,72 @@ def _kovacs_reference(ds, obs, equilibrium):
     return f"{symbol}$_{{eq}}$({_sym(ds, 2)})" if equilibrium else f"{symbol} at the switch"
 
 
+def _step_drives(ds):
+    """The drive of each basic protocol step, from the scene (``hold``, ``kovacs`` and
+    ``amplitude_jump`` steps), or None when the scene does not say them all."""
+    d = str(ds.attrs.get("drive_name", "drive"))
+    keys = {"hold": (d,), "kovacs": (f"{d}1", f"{d}2"),
+            "amplitude_jump": (f"{d}_a", f"{d}_b")}
+    levels = []
+    for p in _protocol(ds):
+        names = keys.get(p.get("kind"))
+        if names is None or any(not isinstance(p.get(k), (int, float)) for k in names):
+            return None
+        levels += [float(p[k]) for k in names]
+    return levels if len(levels) == ds.sizes.get("step", 0) else None
+
+
+def _protocol_drive(ax, ds, color):
+    """The drive over the whole protocol against the time since its start (log axis),
+    the quench included: the steps' drives from the scene, each replica switching at its
+    own recorded time, and at the left edge an arrow from the initial state's drive
+    (``[initial]``, an equilibrium at that drive) down to the first step's: the quench at
+    t = 0. Without the steps' drives in the scene, the recorded drive
+    (:func:`_drive_panel`)."""
+    levels = _step_drives(ds)
+    if levels is None:
+        _drive_panel(ax, ds, logx=True)
+        return
+    starts = kit.per_replica(ds["step_start"])                  # (replica, step)
+    t_out = kit.absolute_time(ds)
+    end = max(np.nanmax(t_out), np.nanmax(starts))
+    # the left edge: the first output, or two decades before the first switch
+    first = np.nanmin(np.where(t_out > 0, t_out, np.nan))
+    lo = min(first, 1e-2 * np.nanmin(starts[:, 1:])) if starts.shape[1] > 1 else first
+    for r, s in enumerate(starts):
+        ax.step(np.concatenate([[lo], s[1:], [end]]), levels + levels[-1:], where="post",
+                color=color, lw=1.2 if r == 0 else 0.6, alpha=1.0 if r == 0 else 0.5)
+    init = kit.scene_table(ds).get("initial", {})
+    d = str(ds.attrs.get("drive_name", "drive"))
+    x0 = init.get(d)
+    if isinstance(x0, (int, float)):
+        ax.annotate("", xy=(lo, levels[0]), xytext=(lo, x0),
+                    arrowprops=dict(arrowstyle="-|>", color=color, lw=1.2))
+        ax.plot([lo], [x0], "o", color=color, ms=4)
+        ax.text(lo, x0, f"  quench at t = 0 from the equilibrium at {_sym(ds)} = {x0:g}",
+                color=color, fontsize=8, va="center")
+    else:
+        ax.text(lo, levels[0], f"  t = 0: from the {init.get('state', 'initial')} state",
+                color=color, fontsize=8, va="bottom")
+    ax.set_xscale("log")
+    ax.set_ylabel(textwrap.fill(_drive_label(ds), 18))
+    ax.set_xlabel(_time_label(ds, "t since the protocol start"))
+    values = levels + ([float(x0)] if isinstance(x0, (int, float)) else [])
+    pad = 0.12 * (max(values) - min(values)) or 0.1
+    ax.set_ylim(min(values) - pad, max(values) + pad)
+    ax.set_title("the drive over the whole protocol", fontsize=9)
+    ax.grid(alpha=0.3)
+
+
 def kovacs(items):
     """The departure from the reference after the switch (see the module docstring)."""
-    fig = Figure(figsize=(12, 6.2), layout="constrained")
-    grid = fig.add_gridspec(2, 2, height_ratios=[1.0, 0.55], width_ratios=[1.0, 1.25])
+    fig = Figure(figsize=(12, 6.8), layout="constrained")
+    grid = fig.add_gridspec(2, 2, height_ratios=[1.0, 0.6], width_ratios=[1.0, 1.25])
     ax_hist = fig.add_subplot(grid[0, 0])
-    ax_drive = fig.add_subplot(grid[1, 0], sharex=ax_hist)
+    # the drive panel is on the time since the protocol start, the history's axis only
+    # when the outputs count from the start
+    whole = kit.origin(items[0][0]) == 0
+    ax_drive = fig.add_subplot(grid[1, 0], sharex=ax_hist if whole else None)
     ax_dep = fig.add_subplot(grid[:, 1])
     targets = [_kovacs_target(ds, name) for ds, name in items]
     for j, ((ds, name), (obs, ref, x2, equilibrium)) in enumerate(zip(items, targets)):
@@ -254,16 +318,19 @@ def kovacs(items):
                                       f"after the switch; there are none")
         kit.band(ax_dep, x, after - ref, color,
                  label=f"{tag}: {_sym(ds, 2)} = {x2:g}, switch at t = {np.mean(ts):.3g}")
-        _drive_panel(ax_drive, ds, logx=True)
+        _protocol_drive(ax_drive, ds, color)
     ds0, (obs, _, _, equilibrium) = items[0][0], targets[0]
     symbol, ref_sym = SYMBOLS.get(obs, obs), _kovacs_reference(ds0, obs, equilibrium)
     kit.set_time_scale(ax_hist, ds0["time"].values)
-    kit.step_lines([ax_hist, ax_drive], ds0, logx=True)
+    kit.step_lines([ax_hist, ax_drive] if whole else [ax_hist], ds0, logx=True)
     ax_hist.set_ylabel(kit.label(ds0[obs]))
-    ax_hist.set_title("whole history" if kit.origin(ds0) == 0 else
+    ax_hist.set_title("whole history" if whole else
                       f"as written: from the start of step {kit.origin(ds0)} (the switch)",
                       fontsize=10)
-    ax_hist.tick_params(labelbottom=False)
+    if whole:
+        ax_hist.tick_params(labelbottom=False)
+    else:
+        ax_hist.set_xlabel(_time_label(ds0))
     ax_hist.grid(alpha=0.3)
     ax_hist.legend(fontsize=8)
     ax_dep.axhline(0.0, color="k", lw=0.8)
@@ -291,7 +358,7 @@ def _amplitudes(ds, name):
     elif len(steps) == 2 and all(p.get("kind") == "hold" for p in steps):
         ga, gb = steps[0].get(d), steps[1].get(d)
     if ga is None or gb is None:
-        drive_v, step_v = kit.per_replica(ds["drive"]), kit.per_replica(ds["step"])
+        drive_v, step_v = kit.per_replica(ds["drive"]), kit.per_replica(ds["step_index"])
         last = ds.sizes["step"] - 1
         first, after = drive_v[step_v == 0], drive_v[step_v == last]
         if first.size == 0 or after.size == 0:
@@ -319,8 +386,8 @@ def josserand(items):
     info = []
     for ds, name in items:
         obs = _observable(ds)
-        kit.require(ds, name, "josserand", variables=[obs, "step_start", "drive", "step"],
-                    steps=2)
+        kit.require(ds, name, "josserand",
+                    variables=[obs, "step_start", "drive", "step_index"], steps=2)
         info.append((ds, name, obs, *_amplitudes(ds, name)))
     info.sort(key=lambda it: it[3])
     ref = _reference([(ga, gb) for *_, ga, gb in info])
