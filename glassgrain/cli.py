@@ -18,34 +18,10 @@ import time
 from . import __version__
 from .errors import UserError
 from .output import check_destination, write_netcdf
+from .progress import progress_bar
 from .scene import load_scene, parse_value
 
 USER_ERROR = 2
-
-
-class _Progress:
-    """A one-line progress bar on a terminal; silent otherwise."""
-
-    def __init__(self, stream):
-        self.stream = stream
-        self.live = stream.isatty()
-        self.last = 0.0
-
-    def __call__(self, fraction, message):
-        now = time.monotonic()
-        if not self.live or now - self.last < 0.2:
-            return
-        self.last = now
-        width = 30
-        filled = int(width * min(max(fraction, 0.0), 1.0))
-        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] "
-                          f"{100 * fraction:5.1f}%  {message:<40.40}")
-        self.stream.flush()
-
-    def close(self):
-        if self.live:
-            self.stream.write("\r" + " " * 80 + "\r")
-            self.stream.flush()
 
 
 def _overrides(pairs, parser):
@@ -94,7 +70,7 @@ def _cmd_run(args, parser):
                              inputs=(args.scene,))
     engine, reason = choose_engine(scene)
     print(f"glassgrain: {scene.name}: engine {engine} ({reason})", file=sys.stderr)
-    bar = _Progress(sys.stderr)
+    bar = progress_bar(sys.stderr)
     start = time.perf_counter()
     checkpoint = f"{path}.checkpoint" if args.checkpoint else None
     if checkpoint and not scene.spec.engine(engine).checkpoints:
@@ -166,7 +142,7 @@ def _cmd_sweep(args, parser):
         n *= len(values)
     print(f"glassgrain: {scene.name}: sweep of {n} task{'s' if n != 1 else ''} over "
           f"{', '.join(params)} ({args.scheduler})", file=sys.stderr)
-    bar = _Progress(sys.stderr)
+    bar = progress_bar(sys.stderr)
     start = time.perf_counter()
     try:
         ensemble.sweep(scene, params, executor=args.scheduler, engine=args.engine,
