@@ -113,7 +113,8 @@ def _cmd_fit(args, parser):
                        fits.fit_dataset(ds, args.var, args.law))
     except (ValueError, KeyError, OSError) as e:
         message = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
-        raise FitError(path, "", message.strip("'\"")) from None
+        # the fits' own messages may name the file already
+        raise FitError(path, "", message.strip("'\"").removeprefix(f"{path}: ")) from None
     print(fits.format_table(results))
     if args.output is not None:
         fits.write_json(results, args.output, overwrite=args.overwrite, inputs=(path,))
