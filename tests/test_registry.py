@@ -82,20 +82,29 @@ def test_declared_parameters_are_documented_and_enforced(spec, cls):
         assert info.value.field == f.name
 
 
-@pytest.mark.parametrize("spec", SPECS, ids=SPEC_IDS)
-def test_bad_parameter_in_a_scene_names_its_path(spec):
+def _example_variant(spec):
+    model = tomllib.loads(spec.example)["model"]
+    if len(spec.variants()) == 1:
+        return spec.variants()[0]
+    return next(c for c in spec.variants() if c.TAG == model[spec.variant_key])
+
+
+def _bounded_number_cases():
+    """(spec, TOML key, a value just outside the bound) for every bounded number parameter
+    of each model's example variant."""
+    return [(s, schema.toml_key(f, p), p.low if p.low_open else p.low - 1.0)
+            for s in SPECS for f, p in schema.params_of(_example_variant(s))
+            if p.type == "number" and p.low is not None]
+
+
+@pytest.mark.parametrize("spec, key, bad", _bounded_number_cases(),
+                         ids=[f"{s.kind}-{k}" for s, k, _ in _bounded_number_cases()])
+def test_bad_parameter_in_a_scene_names_its_path(spec, key, bad):
     table = tomllib.loads(spec.example)
-    model = table["model"]
-    cls = spec.variants()[0] if len(spec.variants()) == 1 else next(
-        c for c in spec.variants() if c.TAG == model[spec.variant_key])
-    for f, p in schema.params_of(cls):
-        if p.type == "number" and p.low is not None:
-            model[schema.toml_key(f, p)] = p.low if p.low_open else p.low - 1.0
-            with pytest.raises(SceneError) as info:
-                loads_scene(dump_toml(table), "bad.toml")
-            assert info.value.path == f"model.{schema.toml_key(f, p)}"
-            return
-    pytest.skip(f"{spec.kind}: no bounded number parameter")
+    table["model"][key] = bad
+    with pytest.raises(SceneError) as info:
+        loads_scene(dump_toml(table), "bad.toml")
+    assert info.value.path == f"model.{key}"
 
 
 # -- parameter variants with a physics interface -------------------------------------------
